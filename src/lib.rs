@@ -15,6 +15,8 @@
 //! - [`simulation`]: Algorithm 1 in closed loop, the driver.
 //! - [`record`]: tidy per-sample records and CSV.
 //! - [`synthetic`]: noise-free tracks for tests and doctests.
+//! - [`model`]: the model document: frames, conventions, the paper's typos and the
+//!   reference values the tests assert.
 //!
 //! The core knows nothing of any particular estimator; those live in
 //! `vsloss-estimators`.
@@ -26,6 +28,7 @@ pub mod error;
 pub mod estimator;
 pub mod ibvs;
 pub mod loss;
+pub mod model;
 pub mod pose;
 pub mod predictor;
 pub mod record;
