@@ -13,6 +13,8 @@
 //! - [`estimator`]: the [`DepthEstimator`] trait and its contract.
 //! - [`window`]: per-point windows of measured frames for windowed estimators.
 //! - [`simulation`]: Algorithm 1 in closed loop, the driver.
+//! - [`diagnostics`]: servo diagnostics (rank and singular values of `L_hat`, eigenvalues
+//!   of `L_hat^+ L`).
 //! - [`record`]: tidy per-sample records and CSV.
 //! - [`synthetic`]: noise-free tracks for tests and doctests.
 //! - [`model`]: the model document: frames, conventions, the paper's typos and the
@@ -24,6 +26,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod diagnostics;
 pub mod error;
 pub mod estimator;
 pub mod ibvs;

@@ -1,0 +1,182 @@
+//! Servo diagnostics in the style of ViSP's `vpServo`: the rank and singular values of
+//! the interaction matrix the controller uses, and the eigenvalues of `L_hat^+ L`.
+//!
+//! With the law `v = -lambda L_hat^+ e` (eq. 3) and the true interaction matrix `L`, the
+//! feature error obeys `de/dt = -lambda L L_hat^+ e`. The non-zero eigenvalues of the
+//! `2N x 2N` matrix `L L_hat^+` are those of the `6 x 6` matrix `L_hat^+ L`, so `e = 0` is
+//! locally asymptotically stable in the camera's configuration space when every
+//! eigenvalue of `L_hat^+ L` has a positive real part, and unstable when one has a
+//! negative real part. A real part near zero is a slow mode. With `L_hat = L` (true depth
+//! in `L`, exact features) the matrix is the identity.
+//!
+//! `L_hat` is built from what the controller uses: the current features (measured, or
+//! predicted during a loss) with the depth chosen by [`DepthInL`] (for
+//! [`DepthInL::Mean`], `(L(s, Z) + L(s*, Z*)) / 2`). `L` is built from the true features
+//! and the true depths. Both are in normalised coordinates.
+//!
+//! A degenerate situation (fewer than three points, a non-finite entry, a decomposition
+//! that does not converge within its iteration cap) gives `None`, never a NaN.
+
+use nalgebra::{DMatrix, Matrix6};
+
+use crate::ibvs::{interaction_rows, DepthInL};
+
+/// Singular values below this fraction of the largest count as zero for the rank and
+/// the pseudo-inverse (the same cut-off as the control law's SVD fallback).
+pub const RANK_RELATIVE_CUTOFF: f64 = crate::ibvs::SVD_RELATIVE_CUTOFF;
+
+/// Iteration cap of the SVD and Schur decompositions: they stop, converged or not.
+pub const MAX_DECOMPOSITION_ITERATIONS: usize = 500;
+
+/// Convergence tolerance of the SVD and Schur iterations. The Schur iteration on a
+/// matrix near the identity (the ideal case) stalls at `f64::EPSILON`.
+pub const DECOMPOSITION_TOLERANCE: f64 = 1e-13;
+
+/// One point as the diagnostics see it. Features are normalised (`X / f`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiagnosticPoint {
+    /// The feature the controller uses (measured, or predicted during a loss).
+    pub s: [f64; 2],
+    /// The desired feature `s*`.
+    pub s_star: [f64; 2],
+    /// The depth the controller puts in `L_hat`, m.
+    pub z_used: f64,
+    /// The desired depth `Z*`, m.
+    pub z_star: f64,
+    /// The true feature, normalised.
+    pub s_true: [f64; 2],
+    /// The true depth, m.
+    pub z_true: f64,
+}
+
+/// The diagnostics of one control step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoDiagnostics {
+    /// Numerical rank of `L_hat` (at most 6).
+    pub rank: usize,
+    /// Smallest singular value of `L_hat`.
+    pub singular_min: f64,
+    /// Largest singular value of `L_hat`.
+    pub singular_max: f64,
+    /// Smallest real part of the eigenvalues of `L_hat^+ L`.
+    pub eigen_real_min: f64,
+    /// Largest real part of the eigenvalues of `L_hat^+ L`.
+    pub eigen_real_max: f64,
+    /// Largest `|z_used / z_true - 1|` over the points.
+    pub depth_relative_error_max: f64,
+}
+
+fn stacked(points: &[DiagnosticPoint], row: impl Fn(&DiagnosticPoint) -> [[f64; 6]; 2]) -> DMatrix<f64> {
+    let mut m = DMatrix::zeros(2 * points.len(), 6);
+    for (i, p) in points.iter().enumerate() {
+        let rows = row(p);
+        for (r, values) in rows.iter().enumerate() {
+            for (c, v) in values.iter().enumerate() {
+                m[(2 * i + r, c)] = *v;
+            }
+        }
+    }
+    m
+}
+
+/// `L_hat` as the controller builds it for `mode` (the true-depth mode uses the true
+/// depth in `z_used`, as the driver passes it).
+pub fn controller_interaction(points: &[DiagnosticPoint], mode: DepthInL) -> DMatrix<f64> {
+    match mode {
+        DepthInL::Mean => stacked(points, |p| {
+            let a = interaction_rows(p.s[0], p.s[1], p.z_used);
+            let b = interaction_rows(p.s_star[0], p.s_star[1], p.z_star);
+            let mut out = [[0.0; 6]; 2];
+            for r in 0..2 {
+                for c in 0..6 {
+                    out[r][c] = 0.5 * (a[r][c] + b[r][c]);
+                }
+            }
+            out
+        }),
+        DepthInL::Desired => stacked(points, |p| interaction_rows(p.s[0], p.s[1], p.z_star)),
+        DepthInL::True | DepthInL::Estimated => stacked(points, |p| interaction_rows(p.s[0], p.s[1], p.z_used)),
+    }
+}
+
+/// Computes the diagnostics, or `None` in a degenerate situation (see the module doc).
+pub fn servo_diagnostics(points: &[DiagnosticPoint], mode: DepthInL) -> Option<ServoDiagnostics> {
+    if points.len() < 3 {
+        return None;
+    }
+    let l_hat = controller_interaction(points, mode);
+    let l_true = stacked(points, |p| interaction_rows(p.s_true[0], p.s_true[1], p.z_true));
+    if !(l_hat.iter().all(|v| v.is_finite()) && l_true.iter().all(|v| v.is_finite())) {
+        return None;
+    }
+    let svd = l_hat.try_svd(true, true, DECOMPOSITION_TOLERANCE, MAX_DECOMPOSITION_ITERATIONS)?;
+    let singular_max = svd.singular_values.max();
+    let singular_min = svd.singular_values.min();
+    let cutoff = singular_max * RANK_RELATIVE_CUTOFF;
+    let rank = svd.singular_values.iter().filter(|s| **s > cutoff).count();
+    let pinv = svd.pseudo_inverse(cutoff).ok()?;
+    let product = pinv * l_true;
+    let m = Matrix6::from_iterator(product.iter().copied());
+    let schur = m.try_schur(DECOMPOSITION_TOLERANCE, MAX_DECOMPOSITION_ITERATIONS)?;
+    let eigen = schur.complex_eigenvalues();
+    let eigen_real_min = eigen.iter().map(|c| c.re).fold(f64::INFINITY, f64::min);
+    let eigen_real_max = eigen.iter().map(|c| c.re).fold(f64::NEG_INFINITY, f64::max);
+    let depth_relative_error_max = points.iter().map(|p| (p.z_used / p.z_true - 1.0).abs()).fold(0.0_f64, f64::max);
+    let out =
+        ServoDiagnostics { rank, singular_min, singular_max, eigen_real_min, eigen_real_max, depth_relative_error_max };
+    let finite = [singular_min, singular_max, eigen_real_min, eigen_real_max, depth_relative_error_max]
+        .iter()
+        .all(|v| v.is_finite());
+    finite.then_some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(z_used: [f64; 4], z_true: f64) -> Vec<DiagnosticPoint> {
+        let s = [[-0.1, 0.1], [-0.1, -0.1], [0.1, -0.1], [0.1, 0.1]];
+        (0..4)
+            .map(|i| DiagnosticPoint { s: s[i], s_star: s[i], z_used: z_used[i], z_star: 2.0, s_true: s[i], z_true })
+            .collect()
+    }
+
+    #[test]
+    fn true_depths_give_the_identity() {
+        let d = servo_diagnostics(&square([2.0; 4], 2.0), DepthInL::True).unwrap();
+        assert_eq!(d.rank, 6);
+        assert!((d.eigen_real_min - 1.0).abs() < 1e-10 && (d.eigen_real_max - 1.0).abs() < 1e-10);
+        assert_eq!(d.depth_relative_error_max, 0.0);
+        assert!(d.singular_min > 0.0 && d.singular_max >= d.singular_min);
+    }
+
+    #[test]
+    fn a_common_depth_scale_keeps_every_eigenvalue_positive() {
+        // Every depth 10 % too large: L_hat = L diag(I/1.1, I), so L_hat^+ L = diag(1.1 I, I).
+        let d = servo_diagnostics(&square([2.2; 4], 2.0), DepthInL::Estimated).unwrap();
+        assert!((d.eigen_real_min - 1.0).abs() < 1e-9 && (d.eigen_real_max - 1.1).abs() < 1e-9, "{d:?}");
+        assert!((d.depth_relative_error_max - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_eigenvalues_are_those_of_the_product() {
+        let pts = square([1.7, 2.4, 2.0, 2.9], 2.0);
+        let d = servo_diagnostics(&pts, DepthInL::Estimated).unwrap();
+        // Trace of L_hat^+ L equals the sum of its eigenvalues; the extremes bracket its mean.
+        let l_hat = controller_interaction(&pts, DepthInL::Estimated);
+        let l_true = controller_interaction(&square([2.0; 4], 2.0), DepthInL::Estimated);
+        let product = l_hat.pseudo_inverse(1e-12).unwrap() * l_true;
+        let mean = product.trace() / 6.0;
+        assert!(d.eigen_real_min <= mean + 1e-12 && mean <= d.eigen_real_max + 1e-12);
+    }
+
+    #[test]
+    fn degenerate_inputs_are_missing_not_nan() {
+        let mut pts = square([2.0; 4], 2.0);
+        assert!(servo_diagnostics(&pts[..2], DepthInL::True).is_none());
+        pts[0].z_used = f64::NAN;
+        assert!(servo_diagnostics(&pts, DepthInL::Estimated).is_none());
+        pts[0].z_used = 0.0;
+        assert!(servo_diagnostics(&pts, DepthInL::Estimated).is_none());
+    }
+}
