@@ -13,6 +13,7 @@
 
 pub mod active_sfm;
 pub mod affine;
+pub mod algebraic_ls;
 pub mod argmin_ls;
 pub mod corke_flow;
 mod error;
@@ -132,6 +133,10 @@ fn build_robust_huber(p: &toml::Table, ctx: &EstimatorContext) -> Result<Box<dyn
     Ok(Box::new(robust_huber::RobustHuber::new(parse_config(robust_huber::NAME, p)?, ctx)?))
 }
 
+fn build_algebraic_ls(p: &toml::Table, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+    Ok(Box::new(algebraic_ls::AlgebraicLs::new(parse_config(algebraic_ls::NAME, p)?, ctx)?))
+}
+
 fn build_kalman(p: &toml::Table, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
     Ok(Box::new(kalman::Kalman::new(parse_config(kalman::NAME, p)?, ctx)?))
 }
@@ -158,6 +163,11 @@ impl Registry {
                     name: exact_ls::NAME,
                     summary: "exact minimiser of criterion (19), linear in 1/z",
                     build: build_exact_ls,
+                },
+                Registration {
+                    name: algebraic_ls::NAME,
+                    summary: "criterion (19) scaled by alpha1, closed form from sliding Plücker sums: O(1) in n_pc",
+                    build: build_algebraic_ls,
                 },
                 Registration {
                     name: focal_refinement::NAME,
