@@ -43,4 +43,6 @@ pub use loss::{LossSchedule, LossWindow};
 pub use pose::{CameraToWorld, EulerState, RelativePose};
 pub use scenario::Scenario;
 pub use sensors::SensorConfig;
-pub use simulation::{simulate, Observer, RunOutcome, RunSpec, RunStatus, SampleView};
+pub use simulation::{
+    simulate, CheckedRunSpec, Observer, ObserverMode, Observers, RunOutcome, RunSpec, RunStatus, SampleView,
+};

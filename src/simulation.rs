@@ -174,11 +174,11 @@ impl RunOutcome {
     }
 }
 
-/// Receives every sample of a run.
+/// Receives the samples of a run.
 pub trait Observer {
-    /// Called once per simulated sample, in order.
+    /// Called once per observed sample, in order.
     fn observe(&mut self, view: &SampleView<'_>);
-    /// Called once at the end.
+    /// Called once at the end of an observed run.
     fn finish(&mut self, _outcome: &RunOutcome) {}
 }
 
@@ -189,6 +189,37 @@ pub struct NullObserver;
 impl Observer for NullObserver {
     fn observe(&mut self, _view: &SampleView<'_>) {}
 }
+
+/// When an observer is called (argmin's `ObserverMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObserverMode {
+    /// Every sample of every run.
+    Always,
+    /// Samples `0, n, 2n, ...` of every run (`Every(0)` observes none); `finish` always.
+    Every(usize),
+    /// Every sample, only in run `r` (other runs do not call it at all, not even `finish`).
+    OnlyRun(u64),
+}
+
+impl ObserverMode {
+    fn runs(&self, run: u64) -> bool {
+        match self {
+            ObserverMode::OnlyRun(r) => *r == run,
+            ObserverMode::Always | ObserverMode::Every(_) => true,
+        }
+    }
+
+    fn samples(&self, k: usize) -> bool {
+        match self {
+            ObserverMode::Every(n) => *n > 0 && k % n == 0,
+            ObserverMode::Always | ObserverMode::OnlyRun(_) => true,
+        }
+    }
+}
+
+/// The observers of one simulation, each with its mode: `&mut [(&mut rec, ObserverMode::Always)]`,
+/// or `&mut []` for none.
+pub type Observers<'a, 'o> = &'a mut [(&'o mut dyn Observer, ObserverMode)];
 
 /// One run's specification: what is simulated and with which randomness.
 #[derive(Debug, Clone, PartialEq)]
@@ -213,6 +244,14 @@ impl RunSpec {
         self.losses.validate("losses", self.scenario.duration, self.scenario.landmark.len())
     }
 
+    /// Validates once and returns the checked spec, the only kind [`simulate`] accepts.
+    /// The goal must be visible (`s*` and `Z*` defined).
+    pub fn check(self) -> Result<CheckedRunSpec, CoreError> {
+        self.validate()?;
+        let goal = self.scenario.goal()?;
+        Ok(CheckedRunSpec { spec: self, goal })
+    }
+
     /// The context an estimator is built with for this run.
     pub fn estimator_context(&self) -> Result<EstimatorContext, CoreError> {
         let goal = self.scenario.goal()?;
@@ -227,15 +266,47 @@ impl RunSpec {
     }
 }
 
-/// Simulates one closed-loop run. The spec must have passed [`RunSpec::validate`]; an
-/// invalid goal is still reported as an error, never a panic.
+/// A [`RunSpec`] that passed [`RunSpec::check`]: finite positive sampling period and
+/// duration (so [`Scenario::n_samples`] cannot overflow), valid sensors and losses, and a
+/// visible goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedRunSpec {
+    spec: RunSpec,
+    goal: Goal,
+}
+
+impl CheckedRunSpec {
+    /// The same spec for run `run` (another random stream).
+    pub fn with_run(&self, run: u64) -> CheckedRunSpec {
+        CheckedRunSpec { spec: RunSpec { run, ..self.spec.clone() }, goal: self.goal.clone() }
+    }
+
+    /// The goal features `s*` and depths `Z*`.
+    pub fn goal(&self) -> &Goal {
+        &self.goal
+    }
+
+    /// The spec, giving up the guarantee.
+    pub fn into_inner(self) -> RunSpec {
+        self.spec
+    }
+}
+
+impl std::ops::Deref for CheckedRunSpec {
+    type Target = RunSpec;
+    fn deref(&self) -> &RunSpec {
+        &self.spec
+    }
+}
+
+/// Simulates one closed-loop run, calling each observer as its mode says.
 pub fn simulate(
-    spec: &RunSpec,
+    spec: &CheckedRunSpec,
     estimator: &mut dyn DepthEstimator,
-    observer: &mut dyn Observer,
+    observers: Observers<'_, '_>,
 ) -> Result<RunOutcome, CoreError> {
     let sc = &spec.scenario;
-    let goal: Goal = sc.goal()?;
+    let goal: &Goal = &spec.goal;
     let n = sc.landmark.len();
     let camera: Camera = sc.camera;
     let f_hat = spec.sensors.believed_focal(camera.focal);
@@ -374,7 +445,7 @@ pub fn simulate(
         }
         samples = k + 1;
 
-        observer.observe(&SampleView {
+        let view = SampleView {
             sample: k,
             time,
             true_pose: &true_pose,
@@ -384,7 +455,12 @@ pub fn simulate(
             image_lost,
             focal: focal_pred,
             points: &points,
-        });
+        };
+        for (observer, mode) in observers.iter_mut() {
+            if mode.runs(spec.run) && mode.samples(k) {
+                observer.observe(&view);
+            }
+        }
 
         if worst_error.is_nan() || worst_error > sc.divergence_px || !control.screw.iter().all(|c| c.is_finite()) {
             status = RunStatus::Diverged { sample: k };
@@ -422,6 +498,85 @@ pub fn simulate(
         held_still_samples,
         estimator: estimator.stats(),
     };
-    observer.finish(&outcome);
+    for (observer, mode) in observers.iter_mut() {
+        if mode.runs(spec.run) {
+            observer.finish(&outcome);
+        }
+    }
     Ok(outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct NoDepth;
+    impl DepthEstimator for NoDepth {
+        fn name(&self) -> &str {
+            "none"
+        }
+        fn update(&mut self, _obs: &Observation<'_>, out: &mut [DepthEstimate]) {
+            out.fill(DepthEstimate::Missing(NoEstimate::TooFewFrames));
+        }
+    }
+
+    #[derive(Default)]
+    struct Count {
+        samples: Vec<usize>,
+        finished: bool,
+    }
+    impl Observer for Count {
+        fn observe(&mut self, view: &SampleView<'_>) {
+            self.samples.push(view.sample);
+        }
+        fn finish(&mut self, _outcome: &RunOutcome) {
+            self.finished = true;
+        }
+    }
+
+    fn spec(run: u64) -> RunSpec {
+        RunSpec {
+            scenario: Scenario { duration: 1.0, ..Scenario::default() },
+            sensors: SensorConfig::default(),
+            losses: LossSchedule::none(),
+            seed: 1,
+            run,
+        }
+    }
+
+    #[test]
+    fn check_rejects_a_zero_sampling_period() {
+        let mut bad = spec(0);
+        bad.scenario.sampling_period = 0.0;
+        match bad.check() {
+            Err(CoreError::InvalidParameter { key, .. }) => assert_eq!(key, "scenario.sampling_period"),
+            other => panic!("expected an invalid sampling period, got {other:?}"),
+        }
+    }
+
+    /// Each observer sees the samples and runs its mode selects, in one simulation.
+    #[test]
+    fn observer_modes_select_samples_and_runs() {
+        let spec = spec(2).check().unwrap();
+        let n = spec.scenario.n_samples();
+        let (mut all, mut third, mut this_run, mut other_run) =
+            (Count::default(), Count::default(), Count::default(), Count::default());
+        let outcome = simulate(
+            &spec,
+            &mut NoDepth,
+            &mut [
+                (&mut all, ObserverMode::Always),
+                (&mut third, ObserverMode::Every(3)),
+                (&mut this_run, ObserverMode::OnlyRun(2)),
+                (&mut other_run, ObserverMode::OnlyRun(0)),
+            ],
+        )
+        .unwrap();
+        assert_eq!(outcome.samples, n);
+        assert_eq!(all.samples, (0..n).collect::<Vec<_>>());
+        assert_eq!(third.samples, (0..n).step_by(3).collect::<Vec<_>>());
+        assert_eq!(this_run.samples, all.samples);
+        assert!(other_run.samples.is_empty() && !other_run.finished);
+        assert!(all.finished && third.finished && this_run.finished);
+    }
 }

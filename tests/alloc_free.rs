@@ -6,12 +6,12 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use vsloss_core::simulation::NullObserver;
 use vsloss_core::synthetic::demo_track;
 use vsloss_core::{
     simulate, DepthEstimate, DepthEstimator, DepthInL, EstimatorContext, LossSchedule, Observation, RunSpec, Scenario,
     SensorConfig,
 };
+use vsloss_estimators::registry::window_params;
 use vsloss_estimators::Registry;
 
 struct Counting;
@@ -46,12 +46,6 @@ fn allocations() -> u64 {
     ALLOCATIONS.with(|c| c.get())
 }
 
-fn params(n_pc: usize) -> toml::Table {
-    let mut t = toml::Table::new();
-    t.insert("n_pc".into(), toml::Value::Integer(n_pc as i64));
-    t
-}
-
 #[test]
 fn closed_form_updates_allocate_nothing() {
     let (camera, track) = demo_track(200);
@@ -76,7 +70,7 @@ fn closed_form_updates_allocate_nothing() {
         .collect();
     for name in ["paper-eq24", "exact-ls"] {
         for n_pc in [1, 10, 25, 50] {
-            let mut est = Registry::builtin().build(name, &params(n_pc), &ctx).unwrap();
+            let mut est = Registry::builtin().build(name, window_params(n_pc), &ctx).unwrap();
             let mut out = vec![DepthEstimate::valid(1.0); 4];
             let mut valid = 0;
             let before = allocations();
@@ -106,11 +100,11 @@ fn run_allocations(duration: f64, estimator: &str) -> u64 {
         seed: 11,
         run: 3,
     };
-    spec.validate().unwrap();
+    let spec = spec.check().unwrap();
     let ctx = spec.estimator_context().unwrap();
-    let mut est: Box<dyn DepthEstimator> = Registry::builtin().build(estimator, &params(25), &ctx).unwrap();
+    let mut est: Box<dyn DepthEstimator> = Registry::builtin().build(estimator, window_params(25), &ctx).unwrap();
     let before = allocations();
-    let outcome = simulate(&spec, est.as_mut(), &mut NullObserver).unwrap();
+    let outcome = simulate(&spec, est.as_mut(), &mut []).unwrap();
     let n = allocations() - before;
     assert_eq!(outcome.samples, spec.scenario.n_samples());
     n

@@ -6,7 +6,7 @@ use vsloss_core::estimator::{DepthEstimate, DepthEstimator, NoEstimate, Observat
 use vsloss_core::ibvs::interaction_rows;
 use vsloss_core::predictor::{predict_feature, FeatureDepth};
 use vsloss_core::record::RunRecorder;
-use vsloss_core::{simulate, DepthInL, LossSchedule, RunSpec, RunStatus, Scenario, SensorConfig};
+use vsloss_core::{simulate, DepthInL, LossSchedule, ObserverMode, RunSpec, RunStatus, Scenario, SensorConfig};
 
 struct NoDepth;
 impl DepthEstimator for NoDepth {
@@ -26,9 +26,9 @@ fn canonical_run() -> RunRecorder {
         seed: 1,
         run: 0,
     };
-    spec.validate().unwrap();
+    let spec = spec.check().unwrap();
     let mut rec = RunRecorder::default();
-    simulate(&spec, &mut NoDepth, &mut rec).unwrap();
+    simulate(&spec, &mut NoDepth, &mut [(&mut rec, ObserverMode::Always)]).unwrap();
     rec
 }
 

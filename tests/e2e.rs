@@ -59,10 +59,8 @@ fn run_in_pool(threads: usize, file: &Path, out: &Path) -> Vec<(String, Vec<u8>)
     let exp = config::load(file, &registry).unwrap();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     let dest = Destinations { out_dir: out.to_path_buf(), figures_dir: out.to_path_buf() };
-    pool.install(|| {
-        pipeline::run(&exp, &registry, &dest, PipelineOptions { run: RunOptions { quiet: true }, force: false })
-    })
-    .unwrap();
+    pool.install(|| pipeline::run(&exp, &dest, PipelineOptions { run: RunOptions { quiet: true }, force: false }))
+        .unwrap();
     read_outputs(out)
 }
 
@@ -109,7 +107,7 @@ fn shards_merged_equal_a_single_run() {
     let shards: Vec<PathBuf> = (0..3)
         .map(|i| {
             let p = dir.join(format!("s{i}.jsonl"));
-            engine::run_shard(&exp, &registry, i, 3, &p, RunOptions { quiet: true }).unwrap();
+            engine::run_shard(&exp, i, 3, &p, RunOptions { quiet: true }).unwrap();
             p
         })
         .collect();
@@ -117,12 +115,11 @@ fn shards_merged_equal_a_single_run() {
     let dest = Destinations { out_dir: out.clone(), figures_dir: out.clone() };
     // Order on the command line does not matter.
     let reversed: Vec<PathBuf> = shards.iter().rev().cloned().collect();
-    pipeline::merge(&exp, &registry, &reversed, &dest, PipelineOptions::default()).unwrap();
+    pipeline::merge(&exp, &reversed, &dest, PipelineOptions::default()).unwrap();
     assert_eq!(single, read_outputs(&out));
     // A missing shard is an error, not a partial result.
     let err =
-        pipeline::merge(&exp, &registry, &shards[..2], &dest, PipelineOptions { force: true, ..Default::default() })
-            .unwrap_err();
+        pipeline::merge(&exp, &shards[..2], &dest, PipelineOptions { force: true, ..Default::default() }).unwrap_err();
     assert!(err.to_string().contains("missing"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -145,7 +142,6 @@ n_pc = 5
     let exp = config::load(&file, &registry).unwrap();
     let out = pipeline::run(
         &exp,
-        &registry,
         &Destinations { out_dir: dir.join("out"), figures_dir: dir.join("out") },
         PipelineOptions::default(),
     )
@@ -240,14 +236,13 @@ mod temporal_median;
 #[test]
 fn a_registered_user_estimator_runs_through_run() {
     let mut registry = Registry::builtin();
-    registry.register(temporal_median::registration());
+    registry.register::<temporal_median::TemporalMedianConfig>();
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/custom_estimator.toml");
     let text = std::fs::read_to_string(&file).unwrap().replace("runs = 50", "runs = 10");
     let exp = config::parse(&file, &text, &registry).unwrap();
     let dir = tmp("custom");
     let out = pipeline::run(
         &exp,
-        &registry,
         &Destinations { out_dir: dir.clone(), figures_dir: dir.clone() },
         PipelineOptions::default(),
     )

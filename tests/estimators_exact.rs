@@ -3,7 +3,8 @@
 
 use vsloss_core::record::RunRecorder;
 use vsloss_core::simulation::FeatureSource;
-use vsloss_core::{simulate, DepthEstimator, DepthInL, LossSchedule, RunSpec, Scenario, SensorConfig};
+use vsloss_core::{simulate, DepthEstimator, DepthInL, LossSchedule, ObserverMode, RunSpec, Scenario, SensorConfig};
+use vsloss_estimators::registry::window_params;
 use vsloss_estimators::Registry;
 
 fn spec(losses: LossSchedule) -> RunSpec {
@@ -17,14 +18,11 @@ fn spec(losses: LossSchedule) -> RunSpec {
 }
 
 fn run(name: &str, n_pc: usize, losses: LossSchedule) -> RunRecorder {
-    let spec = spec(losses);
-    spec.validate().unwrap();
-    let mut params = toml::Table::new();
-    params.insert("n_pc".into(), toml::Value::Integer(n_pc as i64));
+    let spec = spec(losses).check().unwrap();
     let mut est: Box<dyn DepthEstimator> =
-        Registry::builtin().build(name, &params, &spec.estimator_context().unwrap()).unwrap();
+        Registry::builtin().build(name, window_params(n_pc), &spec.estimator_context().unwrap()).unwrap();
     let mut rec = RunRecorder::default();
-    simulate(&spec, est.as_mut(), &mut rec).unwrap();
+    simulate(&spec, est.as_mut(), &mut [(&mut rec, ObserverMode::Always)]).unwrap();
     rec
 }
 

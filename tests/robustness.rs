@@ -19,9 +19,10 @@ use vsloss_core::record::{write_csv, RunRecorder};
 use vsloss_core::simulation::{FeatureSource, Observer, SampleView};
 use vsloss_core::{
     simulate, Camera, DepthEstimate, DepthEstimator, DepthInL, EstimatorContext, LossSchedule, LossWindow, NoEstimate,
-    Observation, RunOutcome, RunSpec, RunStatus, Scenario, SensorConfig,
+    Observation, ObserverMode, RunOutcome, RunSpec, RunStatus, Scenario, SensorConfig,
 };
-use vsloss_estimators::{EstimatorError, Registration, Registry};
+use vsloss_estimators::registry::defaults;
+use vsloss_estimators::{Checked, EstimatorError, EstimatorParams, Registry};
 use vsloss_experiments::config::{self, ConfigError};
 use vsloss_experiments::engine::{self, RunOptions, Unit};
 use vsloss_experiments::pipeline::{self, Destinations, PipelineOptions};
@@ -39,13 +40,14 @@ fn short(duration: f64) -> Scenario {
 fn run_named(spec: &RunSpec, name: &str) -> (RunOutcome, RunRecorder) {
     spec.validate().unwrap_or_else(|e| panic!("{e}"));
     let ctx = spec.estimator_context().unwrap();
-    let mut est = Registry::builtin().build(name, &toml::Table::new(), &ctx).unwrap();
+    let mut est = Registry::builtin().build(name, defaults(), &ctx).unwrap();
     run_with(spec, est.as_mut())
 }
 
 fn run_with(spec: &RunSpec, est: &mut dyn DepthEstimator) -> (RunOutcome, RunRecorder) {
+    let spec = spec.clone().check().unwrap_or_else(|e| panic!("{e}"));
     let mut rec = RunRecorder::default();
-    let out = simulate(spec, est, &mut rec).unwrap_or_else(|e| panic!("{e}"));
+    let out = simulate(&spec, est, &mut [(&mut rec, ObserverMode::Always)]).unwrap_or_else(|e| panic!("{e}"));
     (out, rec)
 }
 
@@ -106,7 +108,7 @@ fn pipeline_outputs(
     let exp = parse(text, registry).unwrap_or_else(|e| panic!("{e}"));
     let dir = tmp(name);
     let dest = Destinations { out_dir: dir.clone(), figures_dir: dir.clone() };
-    let out = pipeline::run(&exp, registry, &dest, PipelineOptions { run: RunOptions { quiet: true }, force: false })
+    let out = pipeline::run(&exp, &dest, PipelineOptions { run: RunOptions { quiet: true }, force: false })
         .unwrap_or_else(|e| panic!("{e}"));
     for f in &out.files {
         let text = std::fs::read_to_string(f).unwrap();
@@ -251,7 +253,7 @@ case = "one"
 "#;
     let registry = Registry::builtin();
     let exp = parse(text, &registry).unwrap();
-    let block = engine::run_block(&exp, &registry, Unit { case: 0, block: 0 }).unwrap();
+    let block = engine::run_block(&exp, Unit { case: 0, block: 0 }, false).unwrap();
     for m in &block.runs {
         assert!(m.never_estimated && m.completed && !m.success);
         assert_eq!((m.valid, m.invalid, m.held_still_samples), (0, 0, 41));
@@ -269,9 +271,9 @@ case = "one"
 fn image_lost_from_the_first_sample_then_back() {
     let s = spec(short(3.0), SensorConfig::default(), LossSchedule::total(&[(0.0, 1.0)]));
     let ctx = s.estimator_context().unwrap();
-    let mut est = Registry::builtin().build("paper-eq24", &toml::Table::new(), &ctx).unwrap();
+    let mut est = Registry::builtin().build("paper-eq24", defaults(), &ctx).unwrap();
     let mut log = ControlLog::default();
-    let out = simulate(&s, est.as_mut(), &mut log).unwrap();
+    let out = simulate(&s.clone().check().unwrap(), est.as_mut(), &mut [(&mut log, ObserverMode::Always)]).unwrap();
     assert_eq!(out.status, RunStatus::Completed);
     assert_eq!(out.held_still_samples, 20);
     assert!(out.first_valid_sample.is_some_and(|k| k >= 20));
@@ -407,8 +409,20 @@ impl DepthEstimator for Broken {
     }
 }
 
-fn build_broken(_: &toml::Table, _: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
-    Ok(Box::new(Broken { produced_invalid: 0 }))
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BrokenParams {}
+
+impl EstimatorParams for BrokenParams {
+    const NAME: &'static str = "broken";
+    const SUMMARY: &'static str = "test";
+    type Estimator = Broken;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        Ok(())
+    }
+    fn build(_: &Checked<Self>, _: &EstimatorContext) -> Result<Broken, EstimatorError> {
+        Ok(Broken { produced_invalid: 0 })
+    }
 }
 
 #[test]
@@ -441,10 +455,10 @@ fn non_finite_or_negative_depths_are_counted_as_invalid_and_never_reach_l() {
 
     // Through the engine: counted per run and reported in the summary.
     let mut registry = Registry::builtin();
-    registry.register(Registration { name: "broken", summary: "test", build: build_broken });
+    registry.register::<BrokenParams>();
     let text = "name = \"broken\"\nruns = 2\n[base.scenario]\nduration = 3.0\n[base.estimator]\nname = \"broken\"\n";
     let exp = parse(text, &registry).unwrap();
-    let block = engine::run_block(&exp, &registry, Unit { case: 0, block: 0 }).unwrap();
+    let block = engine::run_block(&exp, Unit { case: 0, block: 0 }, false).unwrap();
     for m in &block.runs {
         assert_eq!(m.invalid, est.produced_invalid);
         assert_eq!(m.valid, out.valid_estimates);
@@ -463,9 +477,9 @@ fn fewer_than_three_points_hold_still() {
     let s =
         spec(short(2.0), SensorConfig { pixel_sigma: 1.0, odometry_sigma: 0.05, ..SensorConfig::default() }, losses);
     let ctx = s.estimator_context().unwrap();
-    let mut est = Registry::builtin().build("exact-ls", &toml::Table::new(), &ctx).unwrap();
+    let mut est = Registry::builtin().build("exact-ls", defaults(), &ctx).unwrap();
     let mut log = ControlLog::default();
-    let out = simulate(&s, est.as_mut(), &mut log).unwrap();
+    let out = simulate(&s.clone().check().unwrap(), est.as_mut(), &mut [(&mut log, ObserverMode::Always)]).unwrap();
     assert_eq!(out.status, RunStatus::Completed);
     assert_eq!(out.held_still_samples, 20);
     for (k, (status, screw, _)) in log.0.iter().enumerate().take(20) {
@@ -881,10 +895,11 @@ proptest! {
         let Some(s) = s else { return Ok(()) };
         for reg in Registry::builtin().entries() {
             let ctx = s.estimator_context().unwrap();
-            let mut est = (reg.build)(&toml::Table::new(), &ctx).unwrap();
+            let mut est = reg.check(defaults()).and_then(|c| c.build(&ctx)).unwrap();
+            let checked = s.clone().check().unwrap();
             let run = catch_unwind(AssertUnwindSafe(|| {
                 let mut rec = RunRecorder::default();
-                simulate(&s, est.as_mut(), &mut rec).map(|o| (o, rec))
+                simulate(&checked, est.as_mut(), &mut [(&mut rec, ObserverMode::Always)]).map(|o| (o, rec))
             }));
             let Ok(run) = run else { panic!("{} panicked on {r:?}", reg.name) };
             let (out, rec) = run.unwrap_or_else(|e| panic!("{}: {e}", reg.name));

@@ -128,7 +128,7 @@ use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
 };
 
-use crate::EstimatorError;
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "active-sfm";
@@ -156,6 +156,19 @@ impl Default for ActiveSfmConfig {
 
 const DEFAULT_H: f64 = 10.0;
 const DEFAULT_ALPHA: f64 = 300.0;
+
+impl EstimatorParams for ActiveSfmConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str =
+        "nonlinear inverse-depth observer (De Luca et al. 2008, active SfM form of Spica et al.)";
+    type Estimator = ActiveSfm;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        ActiveSfmConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<ActiveSfm, EstimatorError> {
+        ActiveSfm::new(**params, ctx)
+    }
+}
 
 impl ActiveSfmConfig {
     /// Range checks.
@@ -530,19 +543,22 @@ mod tests {
             let err = ActiveSfm::new(cfg, &ctx).unwrap_err();
             assert!(matches!(&err, EstimatorError::InvalidParameter { key: k, .. } if k == key), "{err}");
         }
-        let mut p = toml::Table::new();
-        p.insert("alpha".into(), toml::Value::Float(50.0));
-        p.insert("h".into(), toml::Value::Array(vec![toml::Value::Float(3.0), toml::Value::Float(4.0)]));
-        let cfg: ActiveSfmConfig = crate::parse_config(NAME, &p).unwrap();
+        let mut p = serde_json::Map::new();
+        p.insert("alpha".into(), serde_json::json!(50.0));
+        p.insert("h".into(), serde_json::json!([3.0, 4.0]));
+        let cfg: ActiveSfmConfig = serde_json::from_value(serde_json::Value::Object(p.clone())).unwrap();
         assert_eq!((cfg.alpha, cfg.h, cfg.substeps), (50.0, [3.0, 4.0], 10));
-        p.insert("beta".into(), toml::Value::Float(1.0));
-        assert!(crate::parse_config::<ActiveSfmConfig>(NAME, &p).is_err());
-        // Through the registry, from TOML.
-        let mut p = toml::Table::new();
-        p.insert("alpha".into(), toml::Value::Float(-3.0));
-        let err = crate::Registry::builtin().build(NAME, &p, &ctx).err().map(|e| e.to_string());
+        p.insert("beta".into(), serde_json::json!(1.0));
+        assert!(serde_json::from_value::<ActiveSfmConfig>(serde_json::Value::Object(p.clone())).is_err());
+        // Through the registry, from a JSON value.
+        let mut p = serde_json::Map::new();
+        p.insert("alpha".into(), serde_json::json!(-3.0));
+        let err = crate::Registry::builtin()
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string());
         assert!(err.as_deref().is_some_and(|e| e.contains("`alpha`")), "{err:?}");
-        let built = crate::Registry::builtin().build(NAME, &toml::Table::new(), &ctx);
+        let built = crate::Registry::builtin().build(NAME, crate::registry::defaults(), &ctx);
         assert!(built.is_ok_and(|e| e.name() == NAME));
     }
 }

@@ -640,17 +640,25 @@ mod tests {
         bad(ArgminLsConfig { degeneracy, ..d }, "degeneracy.min_depth");
 
         let reg = Registry::builtin();
-        let mut p = toml::Table::new();
-        p.insert("criterion".into(), toml::Value::String("l1".into()));
-        let err = reg.build(NAME, &p, &ctx).err().map(|e| e.to_string()).unwrap_or_default();
+        let mut p = serde_json::Map::new();
+        p.insert("criterion".into(), serde_json::json!("l1"));
+        let err = reg
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains(NAME) && err.contains("eq19"), "{err}");
-        let mut p = toml::Table::new();
-        p.insert("tolerance".into(), toml::Value::Float(1e-9));
-        let err = reg.build(NAME, &p, &ctx).err().map(|e| e.to_string()).unwrap_or_default();
+        let mut p = serde_json::Map::new();
+        p.insert("tolerance".into(), serde_json::json!(1e-9));
+        let err = reg
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains(NAME) && err.contains("tolerance"), "{err}");
-        let mut p = toml::Table::new();
-        p.insert("criterion".into(), toml::Value::String("eq19".into()));
-        p.insert("max_iters".into(), toml::Value::Integer(5));
-        assert!(reg.build(NAME, &p, &ctx).is_ok());
+        let mut p = serde_json::Map::new();
+        p.insert("criterion".into(), serde_json::json!("eq19"));
+        p.insert("max_iters".into(), serde_json::json!(5));
+        assert!(reg.build(NAME, serde_json::Value::Object(p.clone()), &ctx).is_ok());
     }
 }

@@ -96,7 +96,7 @@ use vsloss_core::estimator::{
 };
 
 use crate::affine::DegeneracyRule;
-use crate::EstimatorError;
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "corke-flow";
@@ -145,6 +145,19 @@ impl Default for CorkeFlowConfig {
             initial: SmootherStart::FirstEstimate,
             degeneracy: DegeneracyRule::default(),
         }
+    }
+}
+
+impl EstimatorParams for CorkeFlowConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str =
+        "Corke's toolbox IBVS depthest: two-frame optical-flow least squares of 1/Z, smoothed";
+    type Estimator = CorkeFlow;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        CorkeFlowConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<CorkeFlow, EstimatorError> {
+        CorkeFlow::new(**params, ctx)
     }
 }
 
@@ -427,20 +440,23 @@ mod tests {
         };
         let err = CorkeFlow::new(cfg, &ctx).unwrap_err();
         assert!(err.to_string().contains("degeneracy.min_depth"), "{err}");
-        // Through the registry, from TOML.
-        let mut p = toml::Table::new();
-        p.insert("smoothing".into(), toml::Value::Float(1.5));
-        let err = crate::Registry::builtin().build(NAME, &p, &ctx).err().map(|e| e.to_string());
+        // Through the registry, from a JSON value.
+        let mut p = serde_json::Map::new();
+        p.insert("smoothing".into(), serde_json::json!(1.5));
+        let err = crate::Registry::builtin()
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string());
         assert!(err.as_deref().is_some_and(|e| e.contains("smoothing")), "{err:?}");
-        let built = crate::Registry::builtin().build(NAME, &toml::Table::new(), &ctx);
+        let built = crate::Registry::builtin().build(NAME, crate::registry::defaults(), &ctx);
         assert!(built.is_ok_and(|e| e.name() == NAME));
-        // Unknown keys and bad enum values are caught when the TOML is read.
-        let mut p = toml::Table::new();
-        p.insert("evaluate_at".into(), toml::Value::String("previous".into()));
-        let err = crate::parse_config::<CorkeFlowConfig>(NAME, &p).unwrap_err();
+        // Unknown keys and bad enum values are caught when the parameters are read.
+        let mut p = serde_json::Map::new();
+        p.insert("evaluate_at".into(), serde_json::json!("previous"));
+        let err = serde_json::from_value::<CorkeFlowConfig>(serde_json::Value::Object(p.clone())).unwrap_err();
         assert!(err.to_string().contains("previous"), "{err}");
-        let mut p = toml::Table::new();
-        p.insert("smothing".into(), toml::Value::Float(0.5));
-        assert!(crate::parse_config::<CorkeFlowConfig>(NAME, &p).is_err());
+        let mut p = serde_json::Map::new();
+        p.insert("smothing".into(), serde_json::json!(0.5));
+        assert!(serde_json::from_value::<CorkeFlowConfig>(serde_json::Value::Object(p.clone())).is_err());
     }
 }

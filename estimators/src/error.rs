@@ -18,7 +18,10 @@ pub enum EstimatorError {
     Config {
         /// The estimator's name.
         estimator: String,
-        /// What is wrong, as the TOML reader reports it.
+        /// The dotted path of the parameter (`degeneracy.min_depth`, `h[1]`), empty when
+        /// the error is about the whole table.
+        key: String,
+        /// What is wrong, as the deserializer reports it.
         reason: String,
     },
     /// A parameter is out of range.

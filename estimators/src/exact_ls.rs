@@ -42,14 +42,13 @@
 //! ```
 
 use serde::{Deserialize, Serialize};
-use vsloss_core::estimator::{
-    DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
-};
-use vsloss_core::window::{AlignedFrames, FrameWindow};
+use vsloss_core::estimator::{EstimatorContext, NoEstimate};
+use vsloss_core::window::{AlignedFrames, RelativeFrame};
 use vsloss_core::Pixel;
 
-use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
-use crate::EstimatorError;
+use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
+use crate::windowed::{Candidate, WindowSolve, Windowed};
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "exact-ls";
@@ -70,17 +69,42 @@ impl Default for ExactLsConfig {
     }
 }
 
-/// Running state of the exact minimiser.
+impl EstimatorParams for ExactLsConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "exact minimiser of criterion (19), linear in 1/z";
+    type Estimator = ExactLs;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        validate_window(NAME, self.n_pc)?;
+        self.degeneracy.validate(NAME)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<ExactLs, EstimatorError> {
+        ExactLs::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+/// The exact minimiser run by the windowed driver.
+pub type ExactLs = Windowed<LinearLs>;
+
+/// The per-point solve: linear least squares in `u = 1/z`.
 #[derive(Debug, Clone)]
-pub struct ExactLs {
-    config: ExactLsConfig,
+pub struct LinearLs {
     focal: f64,
     pixel_sigma: f64,
-    reference_depths: Vec<f64>,
-    window: FrameWindow,
-    stats: EstimatorStats,
     /// Per-frame terms of the fast path, `4 n_pc` values (no allocation per sample).
     scratch: Vec<f64>,
+}
+
+impl LinearLs {
+    /// `z = 1/u` and its variance `z^4 (sigma / E)^2` (first order).
+    #[inline(always)]
+    fn candidate(&self, u: f64, e: Excitation) -> Candidate {
+        let z = 1.0 / u;
+        let excitation = e.effective();
+        Candidate { depth: z, excitation, variance: Some(z.powi(4) * (self.pixel_sigma / excitation).powi(2)) }
+    }
 }
 
 /// The inverse depth minimising (19) over `frames`, with the window's [`Excitation`].
@@ -100,132 +124,75 @@ pub fn solve_inverse_depth_with_excitation(
     (sbr / e.sum_b2, e)
 }
 
-/// [`solve_inverse_depth_with_excitation`] over aligned frames (oldest first): the
-/// per-frame terms in one vectorisable pass into `scratch`, then the sums newest frame
-/// first, the order of the slice version, so the result is the same bits.
-#[inline(always)]
-fn solve_aligned_body(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, Excitation) {
-    let n = frames.len();
-    let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
-    let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
-    let (x, y) = (&frames.x[..n], &frames.y[..n]);
-    let (b2s, rest) = scratch[..4 * n].split_at_mut(n);
-    let (bxs, rest) = rest.split_at_mut(n);
-    let (bys, sbrs) = rest.split_at_mut(n);
-    for j in 0..n {
-        let frame = vsloss_core::window::RelativeFrame {
-            sample: 0,
-            rotation: nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]),
-            t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
-            pixel: Pixel::new(x[j], y[j]),
-        };
-        let a = affine_terms(&frame, f);
-        b2s[j] = a.b_x * a.b_x + a.b_y * a.b_y;
-        bxs[j] = a.b_x;
-        bys[j] = a.b_y;
-        sbrs[j] = a.b_x * (now.x - a.a_x) + a.b_y * (now.y - a.a_y);
-    }
-    let mut sbr = 0.0;
-    let mut e = Excitation::default();
-    for j in (0..n).rev() {
-        e.sum_b2 += b2s[j];
-        e.sum_bx += bxs[j];
-        e.sum_by += bys[j];
-        sbr += sbrs[j];
-    }
-    (sbr / e.sum_b2, e)
-}
+impl WindowSolve for LinearLs {
+    const NAME: &'static str = NAME;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn solve_aligned_avx2(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, Excitation) {
-    // No FMA is enabled (and Rust never contracts), so the results are the same bits.
-    solve_aligned_body(frames, f, now, scratch)
-}
-
-/// [`solve_aligned_body`] with the widest vectors the CPU has.
-fn solve_aligned(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, Excitation) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { solve_aligned_avx2(frames, f, now, scratch) };
+    /// The per-frame terms in one vectorisable pass into `scratch`, then the sums newest
+    /// frame first, the order of [`solve_inverse_depth_with_excitation`], so the result is
+    /// the same bits.
+    #[inline(always)]
+    fn solve_aligned(
+        &mut self,
+        _point: usize,
+        frames: &AlignedFrames<'_>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        let f = self.focal;
+        let n = frames.len();
+        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
+        let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
+        let (x, y) = (&frames.x[..n], &frames.y[..n]);
+        let (b2s, rest) = self.scratch[..4 * n].split_at_mut(n);
+        let (bxs, rest) = rest.split_at_mut(n);
+        let (bys, sbrs) = rest.split_at_mut(n);
+        for j in 0..n {
+            let frame = RelativeFrame {
+                sample: 0,
+                rotation: nalgebra::Matrix3::new(
+                    h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j],
+                ),
+                t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
+                pixel: Pixel::new(x[j], y[j]),
+            };
+            let a = affine_terms(&frame, f);
+            b2s[j] = a.b_x * a.b_x + a.b_y * a.b_y;
+            bxs[j] = a.b_x;
+            bys[j] = a.b_y;
+            sbrs[j] = a.b_x * (now.x - a.a_x) + a.b_y * (now.y - a.a_y);
+        }
+        let mut sbr = 0.0;
+        let mut e = Excitation::default();
+        for j in (0..n).rev() {
+            e.sum_b2 += b2s[j];
+            e.sum_bx += bxs[j];
+            e.sum_by += bys[j];
+            sbr += sbrs[j];
+        }
+        Ok(self.candidate(sbr / e.sum_b2, e))
     }
-    solve_aligned_body(frames, f, now, scratch)
-}
 
-/// The slice version over `point`'s frames, newest first, each transform from its pose.
-fn solve_fallback(
-    window: &FrameWindow,
-    point: usize,
-    n_pc: usize,
-    current: &vsloss_core::CameraToWorld,
-    f: f64,
-    now: Pixel,
-) -> (f64, Excitation) {
-    let mut sbr = 0.0;
-    let mut e = Excitation::default();
-    for frame in window.relative_to(point, n_pc, current) {
-        let a = affine_terms(&frame, f);
-        e.add(a.b_x, a.b_y);
-        sbr += a.b_x * (now.x - a.a_x) + a.b_y * (now.y - a.a_y);
+    fn solve_frames(
+        &mut self,
+        _point: usize,
+        frames: impl Iterator<Item = RelativeFrame>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        let mut sbr = 0.0;
+        let mut e = Excitation::default();
+        for frame in frames {
+            let a = affine_terms(&frame, self.focal);
+            e.add(a.b_x, a.b_y);
+            sbr += a.b_x * (now.x - a.a_x) + a.b_y * (now.y - a.a_y);
+        }
+        Ok(self.candidate(sbr / e.sum_b2, e))
     }
-    (sbr / e.sum_b2, e)
 }
 
 impl ExactLs {
-    /// Builds the estimator; the configuration is validated here, once.
+    /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: ExactLsConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
-        validate_window(NAME, config.n_pc)?;
-        config.degeneracy.validate(NAME)?;
-        Ok(ExactLs {
-            config,
-            focal: ctx.focal,
-            pixel_sigma: ctx.pixel_sigma,
-            reference_depths: reference_depths(ctx),
-            window: FrameWindow::new(ctx.n_points, config.n_pc),
-            stats: EstimatorStats::default(),
-            scratch: vec![0.0; 4 * config.n_pc],
-        })
-    }
-}
-
-impl DepthEstimator for ExactLs {
-    fn name(&self) -> &str {
-        NAME
-    }
-
-    fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let n_pc = self.config.n_pc;
-        self.window.update_shared(obs.odometry);
-        for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
-            };
-            if self.window.len(i) < n_pc {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
-            }
-            self.stats.attempts += 1;
-            let (u, excitation) = match self.window.aligned(i, n_pc) {
-                Some(frames) => solve_aligned(&frames, self.focal, *now, &mut self.scratch),
-                None => solve_fallback(&self.window, i, n_pc, obs.odometry, self.focal, *now),
-            };
-            let z = 1.0 / u;
-            let e = excitation.effective();
-            *slot = match self.config.degeneracy.judge_at(z, e, self.pixel_sigma, self.reference_depths[i]) {
-                Ok(z) => DepthEstimate::Valid { depth: z, variance: Some(z.powi(4) * (self.pixel_sigma / e).powi(2)) },
-                Err(why) => {
-                    self.stats.count_rejection(why);
-                    DepthEstimate::Missing(why)
-                }
-            };
-        }
-        self.window.push(obs.sample, obs.odometry, obs.features);
-    }
-
-    fn stats(&self) -> EstimatorStats {
-        self.stats
+        let solve = LinearLs { focal: ctx.focal, pixel_sigma: ctx.pixel_sigma, scratch: vec![0.0; 4 * config.n_pc] };
+        Windowed::with_solver(solve, config.n_pc, config.degeneracy, ctx)
     }
 }
 

@@ -1113,13 +1113,14 @@ mod tests {
                 other => panic!("{key}: {other:?}"),
             }
         }
-        let mut params = toml::Table::new();
-        params.insert("n_pc".into(), toml::Value::Integer(5));
-        params.insert("focal_bound".into(), toml::Value::Float(0.5));
-        let err = crate::Registry::builtin().build(NAME, &params, &ctx).err().unwrap();
+        let mut params = serde_json::Map::new();
+        params.insert("n_pc".into(), serde_json::json!(5));
+        params.insert("focal_bound".into(), serde_json::json!(0.5));
+        let err =
+            crate::Registry::builtin().build(NAME, serde_json::Value::Object(params.clone()), &ctx).err().unwrap();
         assert!(err.to_string().contains("focal_bound"), "{err}");
         params.remove("focal_bound");
-        assert!(crate::Registry::builtin().build(NAME, &params, &ctx).is_ok());
+        assert!(crate::Registry::builtin().build(NAME, serde_json::Value::Object(params.clone()), &ctx).is_ok());
     }
 
     /// The Schur-complement solve against a dense faer solve of the full normal equations.

@@ -80,7 +80,7 @@ use vsloss_core::estimator::{
 };
 use vsloss_core::pose::{CameraToWorld, RelativePose};
 
-use crate::EstimatorError;
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "kalman";
@@ -115,6 +115,18 @@ impl Default for KalmanConfig {
             process_floor_inverse_depth: 1e-4,
             max_relative_std: 0.5,
         }
+    }
+}
+
+impl EstimatorParams for KalmanConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "extended Kalman filter per point on [x, y, 1/z], odometry prediction";
+    type Estimator = Kalman;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        KalmanConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Kalman, EstimatorError> {
+        Kalman::new(**params, ctx)
     }
 }
 
@@ -579,12 +591,15 @@ mod tests {
         let bad_ctx = EstimatorContext { desired_depths: vec![1.0; 3], ..ctx };
         let err = Kalman::new(KalmanConfig::default(), &bad_ctx).unwrap_err();
         assert!(err.to_string().contains("context.desired_depths"), "{err}");
-        // Through the registry, from TOML.
-        let mut p = toml::Table::new();
-        p.insert("pixel_sigma_floor".into(), toml::Value::Float(-0.5));
-        let err = crate::Registry::builtin().build(NAME, &p, &ctx).err().map(|e| e.to_string());
+        // Through the registry, from a JSON value.
+        let mut p = serde_json::Map::new();
+        p.insert("pixel_sigma_floor".into(), serde_json::json!(-0.5));
+        let err = crate::Registry::builtin()
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string());
         assert!(err.as_deref().is_some_and(|e| e.contains("pixel_sigma_floor")), "{err:?}");
-        let built = crate::Registry::builtin().build(NAME, &toml::Table::new(), &ctx);
+        let built = crate::Registry::builtin().build(NAME, crate::registry::defaults(), &ctx);
         assert!(built.is_ok_and(|e| e.name() == NAME));
     }
 }

@@ -22,7 +22,7 @@
 //! translation over the window (late in an IBVS task the screw decays exponentially):
 //! `sum Den_j` tends to zero and the estimate divides noise by almost nothing; the
 //! [`DegeneracyRule`] then reports [`NoEstimate::DegenerateMotion`], counted in
-//! [`EstimatorStats::rejected_degenerate`]. No variance is given.
+//! [`vsloss_core::EstimatorStats::rejected_degenerate`]. No variance is given.
 //!
 //! ```
 //! use vsloss_core::{DepthEstimate, DepthEstimator, EstimatorContext, Observation};
@@ -47,14 +47,13 @@
 //! ```
 
 use serde::{Deserialize, Serialize};
-use vsloss_core::estimator::{
-    DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
-};
-use vsloss_core::window::{AlignedFrames, FrameWindow};
-use vsloss_core::{CameraToWorld, Pixel};
+use vsloss_core::estimator::{EstimatorContext, NoEstimate};
+use vsloss_core::window::{AlignedFrames, RelativeFrame};
+use vsloss_core::Pixel;
 
-use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
-use crate::EstimatorError;
+use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
+use crate::windowed::{Candidate, WindowSolve, Windowed};
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "paper-eq24";
@@ -83,15 +82,28 @@ impl PaperEq24Config {
     }
 }
 
-/// Running state of eq. 24.
+impl EstimatorParams for PaperEq24Config {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "the paper's closed form, eq. 24 as printed";
+    type Estimator = PaperEq24;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        PaperEq24Config::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<PaperEq24, EstimatorError> {
+        PaperEq24::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+/// Eq. 24 run by the windowed driver.
+pub type PaperEq24 = Windowed<Eq24>;
+
+/// The per-point solve of eq. 24.
 #[derive(Debug, Clone)]
-pub struct PaperEq24 {
-    config: PaperEq24Config,
+pub struct Eq24 {
     focal: f64,
-    pixel_sigma: f64,
-    reference_depths: Vec<f64>,
-    window: FrameWindow,
-    stats: EstimatorStats,
     /// Per-frame terms of the fast path, `5 n_pc` values (no allocation per sample).
     scratch: Vec<f64>,
 }
@@ -111,143 +123,82 @@ fn eq24_terms(a: &crate::affine::AffineTerms, f: f64, xt: f64, yt: f64) -> (f64,
     (num, den)
 }
 
-/// Eq. 24's sums over aligned frames: the per-frame terms in one vectorisable pass into
-/// `scratch`, then the sums newest frame first, the order of the scalar path.
-#[inline(always)]
-fn eq24_aligned_body(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, f64, Excitation) {
-    let n = frames.len();
-    let (xt, yt) = (now.x, now.y);
-    let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
-    let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
-    let (x, y) = (&frames.x[..n], &frames.y[..n]);
-    let (nums, rest) = scratch[..5 * n].split_at_mut(n);
-    let (dens, rest) = rest.split_at_mut(n);
-    let (b2s, rest) = rest.split_at_mut(n);
-    let (bxs, bys) = rest.split_at_mut(n);
-    for j in 0..n {
-        let rotation = nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]);
-        let frame = vsloss_core::window::RelativeFrame {
-            sample: 0,
-            rotation,
-            t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
-            pixel: Pixel::new(x[j], y[j]),
-        };
-        let a = affine_terms(&frame, f);
-        let (num, den) = eq24_terms(&a, f, xt, yt);
-        nums[j] = num;
-        dens[j] = den;
-        b2s[j] = a.b_x * a.b_x + a.b_y * a.b_y;
-        bxs[j] = a.b_x;
-        bys[j] = a.b_y;
-    }
-    let (mut num, mut den) = (0.0, 0.0);
-    let mut e = Excitation::default();
-    for j in (0..n).rev() {
-        num += nums[j];
-        den += dens[j];
-        e.sum_b2 += b2s[j];
-        e.sum_bx += bxs[j];
-        e.sum_by += bys[j];
-    }
-    (num, den, e)
-}
+impl WindowSolve for Eq24 {
+    const NAME: &'static str = NAME;
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn eq24_aligned_avx2(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, f64, Excitation) {
-    // No FMA is enabled (and Rust never contracts), so the results are the same bits.
-    eq24_aligned_body(frames, f, now, scratch)
-}
-
-/// [`eq24_aligned_body`] with the widest vectors the CPU has.
-fn eq24_aligned(frames: &AlignedFrames<'_>, f: f64, now: Pixel, scratch: &mut [f64]) -> (f64, f64, Excitation) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
-        return unsafe { eq24_aligned_avx2(frames, f, now, scratch) };
+    /// The per-frame terms in one vectorisable pass into `scratch`, then the sums newest
+    /// frame first, the order of [`WindowSolve::solve_frames`].
+    #[inline(always)]
+    fn solve_aligned(
+        &mut self,
+        _point: usize,
+        frames: &AlignedFrames<'_>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        let f = self.focal;
+        let n = frames.len();
+        let (xt, yt) = (now.x, now.y);
+        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
+        let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
+        let (x, y) = (&frames.x[..n], &frames.y[..n]);
+        let (nums, rest) = self.scratch[..5 * n].split_at_mut(n);
+        let (dens, rest) = rest.split_at_mut(n);
+        let (b2s, rest) = rest.split_at_mut(n);
+        let (bxs, bys) = rest.split_at_mut(n);
+        for j in 0..n {
+            let rotation =
+                nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]);
+            let frame = RelativeFrame {
+                sample: 0,
+                rotation,
+                t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
+                pixel: Pixel::new(x[j], y[j]),
+            };
+            let a = affine_terms(&frame, f);
+            let (num, den) = eq24_terms(&a, f, xt, yt);
+            nums[j] = num;
+            dens[j] = den;
+            b2s[j] = a.b_x * a.b_x + a.b_y * a.b_y;
+            bxs[j] = a.b_x;
+            bys[j] = a.b_y;
+        }
+        let (mut num, mut den) = (0.0, 0.0);
+        let mut e = Excitation::default();
+        for j in (0..n).rev() {
+            num += nums[j];
+            den += dens[j];
+            e.sum_b2 += b2s[j];
+            e.sum_bx += bxs[j];
+            e.sum_by += bys[j];
+        }
+        Ok(Candidate { depth: -num / den, excitation: e.effective(), variance: None })
     }
-    eq24_aligned_body(frames, f, now, scratch)
-}
 
-/// Eq. 24's sums over `point`'s frames, newest first, each transform computed from its pose.
-fn eq24_scalar(
-    window: &FrameWindow,
-    point: usize,
-    n_pc: usize,
-    current: &CameraToWorld,
-    f: f64,
-    now: Pixel,
-) -> (f64, f64, Excitation) {
-    let (mut num, mut den) = (0.0, 0.0);
-    let mut excitation = Excitation::default();
-    for frame in window.relative_to(point, n_pc, current) {
-        let a = affine_terms(&frame, f);
-        let (n, d) = eq24_terms(&a, f, now.x, now.y);
-        num += n;
-        den += d;
-        excitation.add(a.b_x, a.b_y);
+    fn solve_frames(
+        &mut self,
+        _point: usize,
+        frames: impl Iterator<Item = RelativeFrame>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        let f = self.focal;
+        let (mut num, mut den) = (0.0, 0.0);
+        let mut e = Excitation::default();
+        for frame in frames {
+            let a = affine_terms(&frame, f);
+            let (n, d) = eq24_terms(&a, f, now.x, now.y);
+            num += n;
+            den += d;
+            e.add(a.b_x, a.b_y);
+        }
+        Ok(Candidate { depth: -num / den, excitation: e.effective(), variance: None })
     }
-    (num, den, excitation)
 }
 
 impl PaperEq24 {
-    /// Builds the estimator; the configuration is validated here, once.
+    /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: PaperEq24Config, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
-        config.validate()?;
-        Ok(PaperEq24 {
-            config,
-            focal: ctx.focal,
-            pixel_sigma: ctx.pixel_sigma,
-            reference_depths: reference_depths(ctx),
-            window: FrameWindow::new(ctx.n_points, config.n_pc),
-            stats: EstimatorStats::default(),
-            scratch: vec![0.0; 5 * config.n_pc],
-        })
-    }
-}
-
-impl DepthEstimator for PaperEq24 {
-    fn name(&self) -> &str {
-        NAME
-    }
-
-    fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let f = self.focal;
-        let n_pc = self.config.n_pc;
-        self.window.update_shared(obs.odometry);
-        for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
-            };
-            if self.window.len(i) < n_pc {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
-            }
-            self.stats.attempts += 1;
-            let (num, den, excitation) = match self.window.aligned(i, n_pc) {
-                Some(frames) => eq24_aligned(&frames, f, *now, &mut self.scratch),
-                None => eq24_scalar(&self.window, i, n_pc, obs.odometry, f, *now),
-            };
-            let z = -num / den;
-            *slot = match self.config.degeneracy.judge_at(
-                z,
-                excitation.effective(),
-                self.pixel_sigma,
-                self.reference_depths[i],
-            ) {
-                Ok(z) => DepthEstimate::valid(z),
-                Err(why) => {
-                    self.stats.count_rejection(why);
-                    DepthEstimate::Missing(why)
-                }
-            };
-        }
-        self.window.push(obs.sample, obs.odometry, obs.features);
-    }
-
-    fn stats(&self) -> EstimatorStats {
-        self.stats
+        let solve = Eq24 { focal: ctx.focal, scratch: vec![0.0; 5 * config.n_pc] };
+        Windowed::with_solver(solve, config.n_pc, config.degeneracy, ctx)
     }
 }
 

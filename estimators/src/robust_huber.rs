@@ -623,13 +623,17 @@ mod tests {
         bad(RobustHuberConfig { degeneracy, ..d }, "degeneracy.max_relative_std");
 
         let reg = Registry::builtin();
-        let mut p = toml::Table::new();
-        p.insert("huber_delta".into(), toml::Value::Float(2.0));
-        let err = reg.build(NAME, &p, &ctx).err().map(|e| e.to_string()).unwrap_or_default();
+        let mut p = serde_json::Map::new();
+        p.insert("huber_delta".into(), serde_json::json!(2.0));
+        let err = reg
+            .build(NAME, serde_json::Value::Object(p.clone()), &ctx)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
         assert!(err.contains(NAME) && err.contains("huber_delta"), "{err}");
-        let mut p = toml::Table::new();
-        p.insert("delta".into(), toml::Value::Float(2.0));
-        p.insert("n_pc".into(), toml::Value::Integer(5));
-        assert!(reg.build(NAME, &p, &ctx).is_ok());
+        let mut p = serde_json::Map::new();
+        p.insert("delta".into(), serde_json::json!(2.0));
+        p.insert("n_pc".into(), serde_json::json!(5));
+        assert!(reg.build(NAME, serde_json::Value::Object(p.clone()), &ctx).is_ok());
     }
 }

@@ -5,7 +5,7 @@ use vsloss_core::estimator::{DepthEstimate, DepthEstimator, Observation};
 use vsloss_core::record::RunRecorder;
 use vsloss_core::synthetic::SyntheticSample;
 use vsloss_core::window::{FrameWindow, RelativeFrame};
-use vsloss_core::{simulate, DepthInL, LossSchedule, Pixel, RunSpec, Scenario, SensorConfig};
+use vsloss_core::{simulate, DepthInL, LossSchedule, ObserverMode, Pixel, RunSpec, Scenario, SensorConfig};
 
 /// The canonical scenario, noise-free, with the true depth in `L` (a fixed trajectory).
 pub(crate) fn canonical_spec() -> RunSpec {
@@ -20,9 +20,9 @@ pub(crate) fn canonical_spec() -> RunSpec {
 
 /// Simulates `spec` with `est` and keeps every record.
 pub(crate) fn record(spec: &RunSpec, est: &mut dyn DepthEstimator) -> RunRecorder {
-    spec.validate().expect("a valid test scenario");
+    let spec = spec.clone().check().expect("a valid test scenario");
     let mut rec = RunRecorder::default();
-    simulate(spec, est, &mut rec).expect("the test run simulates");
+    simulate(&spec, est, &mut [(&mut rec, ObserverMode::Always)]).expect("the test run simulates");
     rec
 }
 

@@ -9,20 +9,17 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use vsloss_core::simulate;
-use vsloss_core::simulation::NullObserver;
 use vsloss_estimators::Registry;
 use vsloss_experiments::config::{self, Experiment};
 use vsloss_experiments::engine::{run_units, units, RunOptions};
 
-fn paper() -> (Experiment, Registry) {
-    let registry = Registry::builtin();
+fn paper() -> Experiment {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("paper.toml");
-    let exp = config::load(&path, &registry).expect("paper.toml loads");
-    (exp, registry)
+    config::load(&path, &Registry::builtin()).expect("paper.toml loads")
 }
 
 fn closed_loop(c: &mut Criterion) {
-    let (exp, registry) = paper();
+    let exp = paper();
     let case_index = exp.cases.iter().position(|c| c.name == "case2").expect("paper.toml has case2");
     let case = &exp.cases[case_index];
     assert_eq!(case.spec.scenario.n_samples(), 401);
@@ -34,8 +31,8 @@ fn closed_loop(c: &mut Criterion) {
     let ctx = spec.estimator_context().unwrap();
     g.bench_function("run_401_paper_eq24_npc25", |b| {
         b.iter(|| {
-            let mut est = registry.build(&case.estimator.name, &case.estimator.params, &ctx).unwrap();
-            simulate(black_box(&spec), est.as_mut(), &mut NullObserver).unwrap()
+            let mut est = case.estimator.checked.build(&ctx).unwrap();
+            simulate(black_box(&spec), est.as_mut(), &mut []).unwrap()
         })
     });
 
@@ -46,7 +43,7 @@ fn closed_loop(c: &mut Criterion) {
         b.iter(|| {
             pool.install(|| {
                 let mut blocks = 0;
-                run_units(&exp, &registry, &case_units, RunOptions { quiet: true }, &mut |blk| {
+                run_units(&exp, &case_units, false, RunOptions { quiet: true }, &mut |blk| {
                     blocks += black_box(blk).runs.len();
                     Ok(())
                 })

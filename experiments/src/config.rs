@@ -34,8 +34,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
-use vsloss_core::{CoreError, LossSchedule, LossWindow, RunSpec, Scenario, SensorConfig};
-use vsloss_estimators::{EstimatorError, Registry};
+use vsloss_core::{CheckedRunSpec, CoreError, LossSchedule, LossWindow, RunSpec, Scenario, SensorConfig};
+use vsloss_estimators::{CheckedSpec, EstimatorError, Registry};
 
 use crate::figspec::FigureSpec;
 
@@ -67,12 +67,21 @@ impl fmt::Display for ConfigError {
 }
 
 /// The named estimator and its parameters.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct EstimatorSpec {
     /// Registered name.
     pub name: String,
-    /// Parameters passed to the estimator's constructor.
+    /// The parameters as written (for hashes and manifests).
     pub params: toml::Table,
+    /// The parameters read and checked once: builds each run's estimator.
+    #[serde(skip)]
+    pub checked: CheckedSpec,
+}
+
+impl PartialEq for EstimatorSpec {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && self.params == other.params
+    }
 }
 
 /// Loss windows as written in a file: explicit windows, or one total loss.
@@ -130,8 +139,8 @@ pub struct Case {
     pub label: String,
     /// Number of Monte-Carlo runs.
     pub runs: usize,
-    /// What is simulated; `run` is set per run.
-    pub spec: RunSpec,
+    /// What is simulated, checked; `run` is set per run.
+    pub spec: CheckedRunSpec,
     /// The estimator.
     pub estimator: EstimatorSpec,
     /// Grid coordinates of the case, `(axis, value)`, in grid order.
@@ -669,8 +678,9 @@ fn build_case(
         }
     };
     let losses = body.losses.schedule().map_err(|e| core_err(&err, e))?;
-    let spec = RunSpec { scenario: body.scenario, sensors: body.sensors, losses, seed: file.seed, run: 0 };
-    spec.validate().map_err(|e| core_err(&err, e))?;
+    let spec = RunSpec { scenario: body.scenario, sensors: body.sensors, losses, seed: file.seed, run: 0 }
+        .check()
+        .map_err(|e| core_err(&err, e))?;
     let point_samples = spec.scenario.n_samples().saturating_mul(spec.scenario.landmark.len());
     if point_samples > MAX_POINT_SAMPLES {
         return Err(err(
@@ -683,20 +693,15 @@ fn build_case(
         ));
     }
     let ctx = spec.estimator_context().map_err(|e| core_err(&err, e))?;
-    registry.build(&est_name, &params, &ctx).map_err(|e| match &e {
+    let estimator_err = |e: EstimatorError| match &e {
         EstimatorError::UnknownEstimator { .. } => err("estimator.name", e.to_string()),
         EstimatorError::InvalidParameter { key: k, reason, .. } => err(&format!("estimator.{k}"), reason.clone()),
-        EstimatorError::Config { reason, .. } => {
-            let field = reason
-                .strip_prefix("unknown field `")
-                .and_then(|r| r.split('`').next())
-                .map(|f| f.to_string())
-                .or_else(|| param_with_value(&params, reason))
-                .map(|f| format!("estimator.{f}"))
-                .unwrap_or_else(|| "estimator".into());
-            err(&field, reason.clone())
-        }
-    })?;
+        EstimatorError::Config { key: k, reason, .. } if k.is_empty() => err("estimator", reason.clone()),
+        EstimatorError::Config { key: k, reason, .. } => err(&format!("estimator.{k}"), reason.clone()),
+    };
+    let checked = registry.check(&est_name, toml::Value::Table(params.clone())).map_err(estimator_err)?;
+    // Built once here so that a context the estimator refuses is a load error.
+    checked.build(&ctx).map_err(estimator_err)?;
     let base_name = name.unwrap_or_else(|| file.name.clone());
     let grid: Vec<(String, String)> = coords.iter().map(|(k, v)| (k.clone(), value_label(v))).collect();
     let full_name = if grid.is_empty() {
@@ -711,37 +716,10 @@ fn build_case(
         name: full_name,
         runs,
         spec,
-        estimator: EstimatorSpec { name: est_name, params },
+        estimator: EstimatorSpec { name: est_name, params, checked },
         grid,
         canonical: format!("runs = {runs}\n{canonical}"),
     })
-}
-
-/// The estimator parameter that a serde type or value error is about: the only one whose
-/// value is the one the message quotes (`invalid value: integer `-3`, expected usize`).
-fn param_with_value(params: &toml::Table, reason: &str) -> Option<String> {
-    let quoted = ["integer `", "floating point `", "boolean `"]
-        .iter()
-        .find_map(|p| reason.split_once(p).and_then(|(_, r)| r.split('`').next()))
-        .or_else(|| reason.split_once("string \"").and_then(|(_, r)| r.split('"').next()))?;
-    fn walk(t: &toml::Table, prefix: &str, quoted: &str, out: &mut Vec<String>) {
-        for (k, v) in t {
-            let path = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-            match v {
-                toml::Value::Table(inner) => walk(inner, &path, quoted, out),
-                toml::Value::String(s) if s == quoted => out.push(path),
-                toml::Value::Integer(_) | toml::Value::Float(_) | toml::Value::Boolean(_)
-                    if v.to_string() == quoted =>
-                {
-                    out.push(path)
-                }
-                _ => {}
-            }
-        }
-    }
-    let mut found = Vec::new();
-    walk(params, "", quoted, &mut found);
-    (found.len() == 1).then(|| found.remove(0))
 }
 
 fn core_err(err: &dyn Fn(&str, String) -> ConfigError, e: CoreError) -> ConfigError {
@@ -797,6 +775,34 @@ mod tests {
         let err = p(text).unwrap_err();
         assert_eq!(err.key, "base.estimator.name");
         assert!(err.reason.contains("paper-eq24"));
+    }
+
+    /// Type errors inside the estimator's table (NaN where an integer goes, an unknown enum
+    /// value, a wrong type in an array) point at the key, not at the `[base.estimator]`
+    /// header; so do range errors, nested keys and keys overridden in a case.
+    #[test]
+    fn estimator_parameter_errors_point_at_the_key() {
+        let cases = [
+            ("kalman", "warmup = nan", "warmup", 10),
+            ("argmin-ls", "max_iters = nan", "max_iters", 13),
+            ("active-sfm", "h = nan", "h", 5),
+            ("active-sfm", "h = [1.0, nan]", "h", 5),
+            ("focal-refinement", "focal_bounds_ratio = nan", "focal_bounds_ratio", 22),
+            ("argmin-ls", "criterion = \"foo\"", "criterion", 13),
+            ("corke-flow", "initial = 0", "initial", 11),
+            ("corke-flow", "smoothing = 1.5", "smoothing", 13),
+            ("exact-ls", "degeneracy = { min_depth = \"x\" }", "degeneracy.min_depth", 28),
+        ];
+        for (estimator, line, key, column) in cases {
+            let text = format!("name = \"t\"\n[base.estimator]\nname = \"{estimator}\"\n{line}\n");
+            let err = p(&text).unwrap_err();
+            assert_eq!(err.key, format!("base.estimator.{key}"), "{estimator} `{line}`: {err}");
+            assert_eq!(err.location, Some((4, column)), "{estimator} `{line}`: {err}");
+        }
+        let text =
+            "name = \"t\"\n[base.estimator]\nname = \"kalman\"\n[[case]]\nname = \"a\"\nestimator = { warmup = nan }\n";
+        let err = p(text).unwrap_err();
+        assert_eq!((err.key.as_str(), err.location), ("case[0].estimator.warmup", Some((6, 24))), "{err}");
     }
 
     #[test]

@@ -17,11 +17,11 @@ use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorStats, NoEstimate, Observation};
 use vsloss_core::record::RunRecorder;
 use vsloss_core::simulation::{FeatureSource, Observer, RunStatus, SampleView};
-use vsloss_core::{simulate, RunSpec};
-use vsloss_estimators::Registry;
+use vsloss_core::{simulate, CheckedRunSpec, ObserverMode};
 
 use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
+use crate::figspec::FigureSpec;
 use crate::output::AtomicFile;
 use crate::stats::{Moments, SampleStats};
 
@@ -87,6 +87,20 @@ pub struct BlockResult {
     pub window_error: Moments,
     /// Per-run metrics, in run order.
     pub runs: Vec<RunMetrics>,
+    /// Run 0's full records, for a case whose figures need them, taken in the same
+    /// simulation as its statistics. Not part of a shard.
+    #[serde(skip)]
+    pub record: RunZero,
+}
+
+/// Run 0's records of a recorded case (compared by their rows).
+#[derive(Debug, Clone, Default)]
+pub struct RunZero(pub Option<RunRecorder>);
+
+impl PartialEq for RunZero {
+    fn eq(&self, other: &Self) -> bool {
+        self.0.as_ref().map(|r| &r.rows) == other.0.as_ref().map(|r| &r.rows)
+    }
 }
 
 /// A unit of work: one block of one case.
@@ -219,7 +233,10 @@ impl Observer for BlockObserver<'_> {
 }
 
 /// Runs one block.
-pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<BlockResult, ExperimentError> {
+///
+/// With `record`, run 0 of a case in [`record_cases`] is also recorded in full, in the same
+/// simulation ([`ObserverMode::OnlyRun`]).
+pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResult, ExperimentError> {
     let case = &exp.cases[unit.case];
     let n_points = case.spec.scenario.landmark.len();
     let n_samples = case.spec.scenario.n_samples();
@@ -229,8 +246,10 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
     let last = (first + BLOCK_RUNS).min(case.runs as u64);
     let window = exp.rmse_window.unwrap_or((0.0, case.spec.scenario.duration));
     let mut runs = Vec::with_capacity((last - first) as usize);
+    let recorded = record && record_cases(exp).contains(&unit.case);
+    let mut record_zero = RunZero::default();
     for run in first..last {
-        let (spec, mut est) = prepare_run(case, registry, run)?;
+        let (spec, mut est) = prepare_run(case, run)?;
         let mut timed = TimedEstimator { inner: est.as_mut(), nanos: Vec::with_capacity(n_samples) };
         let mut obs = BlockObserver {
             samples: &mut samples,
@@ -245,8 +264,17 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
             missing: 0,
             invalid: 0,
         };
-        let outcome = simulate(&spec, &mut timed, &mut obs)
+        let mut recorder = RunRecorder::default();
+        let observers: vsloss_core::Observers<'_, '_> = if recorded && run == 0 {
+            &mut [(&mut obs, ObserverMode::Always), (&mut recorder, ObserverMode::OnlyRun(0))]
+        } else {
+            &mut [(&mut obs, ObserverMode::Always)]
+        };
+        let outcome = simulate(&spec, &mut timed, observers)
             .map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
+        if recorded && run == 0 {
+            record_zero = RunZero(Some(recorder));
+        }
         // The configuration checks `summary_point < n_points`; an out-of-range point gives
         // no data here rather than a panic.
         let points: Vec<usize> = match exp.summary_point {
@@ -281,7 +309,7 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
             median_update_ns: nanos.get(nanos.len() / 2).copied().unwrap_or(0),
         });
     }
-    Ok(BlockResult { case: unit.case, block: unit.block, samples, window_error, runs })
+    Ok(BlockResult { case: unit.case, block: unit.block, samples, window_error, runs, record: record_zero })
 }
 
 /// A case folded over all its blocks.
@@ -381,8 +409,8 @@ fn progress_bar(total: u64, quiet: bool) -> indicatif::ProgressBar {
 /// count and any scheduling.
 pub fn run_units(
     exp: &Experiment,
-    registry: &Registry,
     units: &[Unit],
+    record: bool,
     options: RunOptions,
     feed: &mut dyn FnMut(BlockResult) -> Result<(), ExperimentError>,
 ) -> Result<(), ExperimentError> {
@@ -421,7 +449,7 @@ pub fn run_units(
                         done = fed.1.wait(done).unwrap_or_else(|e| e.into_inner());
                     }
                 }
-                let r = run_block(exp, registry, units[i]);
+                let r = run_block(exp, units[i], record);
                 if let Ok(b) = &r {
                     pb.inc(b.runs.len() as u64);
                 }
@@ -458,16 +486,23 @@ pub fn run_units(
     outcome
 }
 
-/// Runs the whole experiment and hands each finished case to `sink`.
+/// Runs the whole experiment and hands each finished case to `sink`. Returns run 0's
+/// records of the cases in [`record_cases`], by case index, from the same simulations.
 pub fn run_experiment(
     exp: &Experiment,
-    registry: &Registry,
     options: RunOptions,
     sink: &mut dyn CaseSink,
-) -> Result<(), ExperimentError> {
+) -> Result<Vec<(usize, RunRecorder)>, ExperimentError> {
     let all = units(exp);
     let mut agg = Aggregator::new(exp);
-    run_units(exp, registry, &all, options, &mut |b| agg.push(b, sink))
+    let mut records = Vec::new();
+    run_units(exp, &all, true, options, &mut |mut b| {
+        if let Some(rec) = b.record.0.take() {
+            records.push((b.case, rec));
+        }
+        agg.push(b, sink)
+    })?;
+    Ok(records)
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -483,7 +518,6 @@ struct ShardHeader {
 /// Runs shard `index` of `count` and writes its blocks to `path` (atomically).
 pub fn run_shard(
     exp: &Experiment,
-    registry: &Registry,
     index: usize,
     count: usize,
     path: &Path,
@@ -505,7 +539,7 @@ pub fn run_shard(
     };
     let line = serde_json::to_string(&header).map_err(|e| ExperimentError::io(path, std::io::Error::other(e)))?;
     writeln!(file, "{line}").map_err(|e| ExperimentError::io(path, e))?;
-    run_units(exp, registry, &all[range], options, &mut |b| {
+    run_units(exp, &all[range], false, options, &mut |b| {
         let line = serde_json::to_string(&b).map_err(|e| ExperimentError::io(path, std::io::Error::other(e)))?;
         writeln!(file, "{line}").map_err(|e| ExperimentError::io(path, e))
     })?;
@@ -585,25 +619,45 @@ pub fn merge_shards(
     Ok(())
 }
 
+/// Cases whose run-0 records are needed: single-run cases and those drawn by record
+/// figures.
+pub fn record_cases(exp: &Experiment) -> Vec<usize> {
+    let mut out: Vec<usize> = exp.cases.iter().enumerate().filter(|(_, c)| c.runs == 1).map(|(i, _)| i).collect();
+    for f in &exp.figures {
+        let name = match f {
+            FigureSpec::Trajectory3d { case, .. }
+            | FigureSpec::ImagePlane { case, .. }
+            | FigureSpec::DepthTime { case, .. }
+            | FigureSpec::FeaturesTime { case, .. } => case,
+            _ => continue,
+        };
+        if let Some(i) = exp.cases.iter().position(|c| &c.name == name) {
+            if !out.contains(&i) {
+                out.push(i);
+            }
+        }
+    }
+    out.sort_unstable();
+    out
+}
+
 /// The spec of run `run` of a case and a fresh estimator for it.
-fn prepare_run(
-    case: &Case,
-    registry: &Registry,
-    run: u64,
-) -> Result<(RunSpec, Box<dyn DepthEstimator>), ExperimentError> {
-    let spec = RunSpec { run, ..case.spec.clone() };
+fn prepare_run(case: &Case, run: u64) -> Result<(CheckedRunSpec, Box<dyn DepthEstimator>), ExperimentError> {
+    let spec = case.spec.with_run(run);
     let ctx = spec.estimator_context().map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
-    let est = registry
-        .build(&case.estimator.name, &case.estimator.params, &ctx)
+    let est = case
+        .estimator
+        .checked
+        .build(&ctx)
         .map_err(|source| ExperimentError::Estimator { case: case.name.clone(), source })?;
     Ok((spec, est))
 }
 
 /// Simulates run `run` of a case with full per-sample records.
-pub fn record_run(case: &Case, registry: &Registry, run: u64) -> Result<RunRecorder, ExperimentError> {
-    let (spec, mut est) = prepare_run(case, registry, run)?;
+pub fn record_run(case: &Case, run: u64) -> Result<RunRecorder, ExperimentError> {
+    let (spec, mut est) = prepare_run(case, run)?;
     let mut rec = RunRecorder::default();
-    simulate(&spec, est.as_mut(), &mut rec)
+    simulate(&spec, est.as_mut(), &mut [(&mut rec, ObserverMode::Always)])
         .map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
     Ok(rec)
 }

@@ -105,12 +105,12 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
                 Some(s) => {
                     let (i, n) = parse_shard(&s)?;
                     let path = shard_out.unwrap_or_else(|| out.join(format!("{}.shard-{i}-of-{n}.jsonl", exp.name)));
-                    engine::run_shard(&exp, &registry, i, n, &path, run_opts)?;
+                    engine::run_shard(&exp, i, n, &path, run_opts)?;
                     println!("wrote {}", path.display());
                 }
                 None => {
                     let dest = Destinations { figures_dir: out.clone(), out_dir: out };
-                    let output = pipeline::run(&exp, &registry, &dest, PipelineOptions { run: run_opts, force })?;
+                    let output = pipeline::run(&exp, &dest, PipelineOptions { run: run_opts, force })?;
                     print!("{}", vsloss_experiments::results::summary_markdown(&exp, &output.reports, true));
                     for f in output.files {
                         println!("wrote {}", f.display());
@@ -122,7 +122,7 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
             let exp = config::load(&file, &registry)?;
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&exp.name));
             let dest = Destinations { figures_dir: out.clone(), out_dir: out };
-            let output = pipeline::merge(&exp, &registry, &shards, &dest, PipelineOptions { run: run_opts, force })?;
+            let output = pipeline::merge(&exp, &shards, &dest, PipelineOptions { run: run_opts, force })?;
             for f in output.files {
                 println!("wrote {}", f.display());
             }

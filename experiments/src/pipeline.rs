@@ -6,12 +6,10 @@
 use std::path::{Path, PathBuf};
 
 use vsloss_core::record::{write_csv, RunRecorder};
-use vsloss_estimators::Registry;
 
 use crate::config::Experiment;
 use crate::engine::{self, RunOptions};
 use crate::error::ExperimentError;
-use crate::figspec::FigureSpec;
 use crate::output::{check_manifest, write_atomic, write_manifest};
 use crate::render;
 use crate::results::{summary_csv, summary_markdown, CaseReport, Collector};
@@ -53,34 +51,14 @@ pub fn file_stem(name: &str) -> String {
         .collect()
 }
 
-/// Cases whose run-0 records are needed: single-run cases and those drawn by record
-/// figures.
-fn record_cases(exp: &Experiment) -> Vec<usize> {
-    let mut out: Vec<usize> = exp.cases.iter().enumerate().filter(|(_, c)| c.runs == 1).map(|(i, _)| i).collect();
-    for f in &exp.figures {
-        let name = match f {
-            FigureSpec::Trajectory3d { case, .. }
-            | FigureSpec::ImagePlane { case, .. }
-            | FigureSpec::DepthTime { case, .. }
-            | FigureSpec::FeaturesTime { case, .. } => case,
-            _ => continue,
-        };
-        if let Some(i) = exp.cases.iter().position(|c| &c.name == name) {
-            if !out.contains(&i) {
-                out.push(i);
-            }
-        }
-    }
-    out.sort_unstable();
-    out
-}
-
 /// Renders every output of a set of finished reports into memory.
+/// `simulated`: run 0's records already taken with the statistics; a recorded case
+/// without them (a merge of shards) is simulated here.
 fn stage(
     exp: &Experiment,
-    registry: &Registry,
     dest: &Destinations,
     reports: &[CaseReport],
+    mut simulated: Vec<(usize, RunRecorder)>,
 ) -> Result<Staged, ExperimentError> {
     let mut staged: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     let out = &dest.out_dir;
@@ -88,8 +66,11 @@ fn stage(
     staged.push((out.join(format!("{}_summary.md", exp.name)), summary_markdown(exp, reports, false).into_bytes()));
     staged.push((out.join(format!("{}_timing.md", exp.name)), summary_markdown(exp, reports, true).into_bytes()));
     let mut records: Vec<(usize, RunRecorder)> = Vec::new();
-    for i in record_cases(exp) {
-        let rec = engine::record_run(&exp.cases[i], registry, 0)?;
+    for i in engine::record_cases(exp) {
+        let rec = match simulated.iter().position(|(c, _)| *c == i) {
+            Some(at) => simulated.swap_remove(at).1,
+            None => engine::record_run(&exp.cases[i], 0)?,
+        };
         let mut bytes = Vec::new();
         write_csv(&rec.rows, &mut bytes).map_err(|e| ExperimentError::io(out, e))?;
         staged.push((out.join(format!("{}_records.csv", file_stem(&exp.cases[i].name))), bytes));
@@ -129,38 +110,35 @@ fn commit(
 /// stages and commits every other output.
 fn produce(
     exp: &Experiment,
-    registry: &Registry,
     dest: &Destinations,
     options: PipelineOptions,
-    fill: impl FnOnce(&mut Collector) -> Result<(), ExperimentError>,
+    fill: impl FnOnce(&mut Collector) -> Result<Vec<(usize, RunRecorder)>, ExperimentError>,
 ) -> Result<ExperimentOutput, ExperimentError> {
     check_manifest(&dest.out_dir, &exp.name, exp.hash, options.force)?;
     let series = dest.out_dir.join(format!("{}_samples.csv", exp.name));
     let mut collector = Collector::new(Some(&series))?;
-    fill(&mut collector)?;
-    let staged = stage(exp, registry, dest, &collector.reports)?;
+    let simulated = fill(&mut collector)?;
+    let staged = stage(exp, dest, &collector.reports, simulated)?;
     commit(exp, dest, (series, collector), staged)
 }
 
 /// Runs an experiment and writes all its outputs.
 pub fn run(
     exp: &Experiment,
-    registry: &Registry,
     dest: &Destinations,
     options: PipelineOptions,
 ) -> Result<ExperimentOutput, ExperimentError> {
-    produce(exp, registry, dest, options, |c| engine::run_experiment(exp, registry, options.run, c))
+    produce(exp, dest, options, |c| engine::run_experiment(exp, options.run, c))
 }
 
 /// Merges shard files of an experiment and writes its outputs.
 pub fn merge(
     exp: &Experiment,
-    registry: &Registry,
     shards: &[PathBuf],
     dest: &Destinations,
     options: PipelineOptions,
 ) -> Result<ExperimentOutput, ExperimentError> {
-    produce(exp, registry, dest, options, |c| engine::merge_shards(exp, shards, c))
+    produce(exp, dest, options, |c| engine::merge_shards(exp, shards, c).map(|()| Vec::new()))
 }
 
 /// Resolves a shipped experiment file: relative to the current directory, else to the

@@ -38,7 +38,7 @@ pub fn reproduce(
     for exp in &exps {
         let t = Instant::now();
         let dest = Destinations { out_dir: out.join(&exp.name), figures_dir: figures.to_path_buf() };
-        let output = pipeline::run(exp, registry, &dest, options)?;
+        let output = pipeline::run(exp, &dest, options)?;
         log.push(format!(
             "{}: {} case(s), {} run(s) in {:.2} s",
             exp.name,
@@ -143,13 +143,8 @@ pub fn claims(
 
     // 1. Noise-free: immediate and exact.
     let nf = records(exp, recorded, "noise-free")?;
-    let n_pc = exp
-        .cases
-        .iter()
-        .find(|c| c.name == "noise-free")
-        .and_then(|c| c.estimator.params.get("n_pc"))
-        .and_then(|v| v.as_integer())
-        .unwrap_or(0);
+    let n_pc =
+        exp.cases.iter().find(|c| c.name == "noise-free").and_then(|c| c.estimator.checked.window_size()).unwrap_or(0);
     let mut worst = 0.0f64;
     let mut first_valid: Option<f64> = None;
     let mut valid = 0;
@@ -160,7 +155,7 @@ pub fn claims(
             valid += 1;
         }
     }
-    let expected_valid = nf.rows.iter().filter(|r| r.sample as i64 >= n_pc).count();
+    let expected_valid = nf.rows.iter().filter(|r| r.sample >= n_pc).count();
     let _ = writeln!(
         md,
         "| 1 | Without noise the depth is immediately and perfectly estimated (Fig. 4(b)). | first estimate at t = {} s (k = n_pc = {n_pc}); \

@@ -49,15 +49,6 @@ pub fn context(camera: &Camera, depths: &[f64]) -> EstimatorContext {
     }
 }
 
-/// Parameters with `n_pc` set (when the estimator has a window).
-pub fn params(n_pc: Option<usize>) -> toml::Table {
-    let mut t = toml::Table::new();
-    if let Some(n) = n_pc {
-        t.insert("n_pc".into(), toml::Value::Integer(n as i64));
-    }
-    t
-}
-
 fn observation(s: &SyntheticSample) -> Observation<'_> {
     Observation {
         sample: s.sample,
@@ -72,7 +63,7 @@ fn observation(s: &SyntheticSample) -> Observation<'_> {
 pub struct Fixture {
     /// Estimator name.
     pub name: String,
-    params: toml::Table,
+    n_pc: Option<usize>,
     ctx: EstimatorContext,
     track: Vec<SyntheticSample>,
     warm: usize,
@@ -83,11 +74,16 @@ impl Fixture {
     pub fn new(name: &str, n_pc: Option<usize>, n_points: usize) -> Self {
         let warm = n_pc.unwrap_or(10) + 1;
         let (camera, track, depths) = orbit(n_points, warm + TIMED_PER_INSTANCE);
-        Fixture { name: name.to_string(), params: params(n_pc), ctx: context(&camera, &depths), track, warm }
+        Fixture { name: name.to_string(), n_pc, ctx: context(&camera, &depths), track, warm }
     }
 
     fn build(&self) -> Box<dyn DepthEstimator> {
-        Registry::builtin().build(&self.name, &self.params, &self.ctx).expect("fixture estimator builds")
+        let registry = Registry::builtin();
+        match self.n_pc {
+            Some(n) => registry.build(&self.name, vsloss_estimators::registry::window_params(n), &self.ctx),
+            None => registry.build(&self.name, vsloss_estimators::registry::defaults(), &self.ctx),
+        }
+        .expect("fixture estimator builds")
     }
 
     /// Times `iters` updates with a full window (criterion's `iter_custom`).

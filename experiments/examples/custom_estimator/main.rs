@@ -1,5 +1,5 @@
 //! Adding an estimator to vsloss from outside the workbench: one file
-//! (`temporal_median.rs`) and one registration line; every experiment, table and figure
+//! (`temporal_median.rs`) and one registration call; every experiment, table and figure
 //! then works with it.
 //!
 //! `cargo run --release --example custom_estimator -- experiments/examples/custom_estimator.toml`
@@ -18,11 +18,11 @@ fn main() -> anyhow::Result<()> {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("experiments/examples/custom_estimator.toml"));
     let mut registry = Registry::builtin();
-    registry.register(temporal_median::registration());
+    registry.register::<temporal_median::TemporalMedianConfig>();
     let exp = config::load(&file, &registry)?;
     let out = PathBuf::from("results").join(&exp.name);
     let dest = Destinations { out_dir: out.clone(), figures_dir: out };
-    let output = pipeline::run(&exp, &registry, &dest, PipelineOptions::default())?;
+    let output = pipeline::run(&exp, &dest, PipelineOptions::default())?;
     print!("{}", vsloss_experiments::results::summary_markdown(&exp, &output.reports, false));
     Ok(())
 }

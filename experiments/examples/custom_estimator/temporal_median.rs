@@ -1,5 +1,5 @@
 //! `temporal-median`: the median of the last `m` exact least-squares estimates of each
-//! point. An example of a user estimator: one file, one registration line.
+//! point. An example of a user estimator: one file, one registration call.
 //!
 //! **Method.** Each sample, the exact minimiser of criterion (19) (MATH.md, finding 3;
 //! `vsloss_estimators::exact_ls`) gives a raw depth per point from its last `n_pc` measured
@@ -11,21 +11,20 @@
 //! length in px; depths are camera-frame `z` in metres.
 //!
 //! **Failure modes.** Too few frames, or no raw estimate yet in the median buffer:
-//! `TooFewFrames`; degenerate motion by the shared `DegeneracyRule` (the raw estimate is
-//! then not added to the buffer).
+//! `TooFewFrames`; a raw estimate the shared `DegeneracyRule` rejects is not added to the
+//! buffer (the windowed driver counts it under its reason).
 //!
 //! ```ignore
-//! registry.register(temporal_median::registration());
+//! registry.register::<temporal_median::TemporalMedianConfig>();
 //! ```
 
 use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
 };
-use vsloss_core::window::FrameWindow;
-use vsloss_estimators::affine::{reference_depths, validate_window, DegeneracyRule};
-use vsloss_estimators::exact_ls::solve_inverse_depth_with_excitation;
-use vsloss_estimators::{parse_config, EstimatorError, Registration};
+use vsloss_estimators::affine::DegeneracyRule;
+use vsloss_estimators::exact_ls::{ExactLs, ExactLsConfig};
+use vsloss_estimators::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "temporal-median";
@@ -48,37 +47,41 @@ impl Default for TemporalMedianConfig {
     }
 }
 
-/// Running state.
-pub struct TemporalMedian {
-    config: TemporalMedianConfig,
-    focal: f64,
-    pixel_sigma: f64,
-    reference: Vec<f64>,
-    window: FrameWindow,
-    history: Vec<Vec<f64>>,
-    sorted: Vec<f64>,
-    stats: EstimatorStats,
-}
+impl EstimatorParams for TemporalMedianConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "median of the last m exact-ls estimates (example user estimator)";
+    type Estimator = TemporalMedian;
 
-impl TemporalMedian {
-    /// Validates the configuration once and sizes the buffers.
-    pub fn new(config: TemporalMedianConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
-        validate_window(NAME, config.n_pc)?;
-        config.degeneracy.validate(NAME)?;
-        if config.m == 0 {
+    fn validate(&self) -> Result<(), EstimatorError> {
+        if self.m == 0 {
             return Err(EstimatorError::invalid(NAME, "m", "needs at least 1 estimate, got 0"));
         }
+        ExactLsConfig { n_pc: self.n_pc, degeneracy: self.degeneracy }.check().map(|_| ())
+    }
+
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<TemporalMedian, EstimatorError> {
         Ok(TemporalMedian {
-            config,
-            focal: ctx.focal,
-            pixel_sigma: ctx.pixel_sigma,
-            reference: reference_depths(ctx),
-            window: FrameWindow::new(ctx.n_points, config.n_pc),
-            history: vec![Vec::with_capacity(config.m); ctx.n_points],
-            sorted: Vec::with_capacity(config.m),
-            stats: EstimatorStats::default(),
+            raw: ExactLs::new(ExactLsConfig { n_pc: params.n_pc, degeneracy: params.degeneracy }, ctx)?,
+            m: params.m,
+            raw_out: vec![DepthEstimate::Missing(NoEstimate::TooFewFrames); ctx.n_points],
+            history: vec![Vec::with_capacity(params.m); ctx.n_points],
+            sorted: Vec::with_capacity(params.m),
         })
     }
+
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+/// Running state: the raw exact-ls estimates (the windowed driver owns the window, the
+/// degeneracy rule and the counters) and each point's last `m` accepted ones.
+pub struct TemporalMedian {
+    raw: ExactLs,
+    m: usize,
+    raw_out: Vec<DepthEstimate>,
+    history: Vec<Vec<f64>>,
+    sorted: Vec<f64>,
 }
 
 impl DepthEstimator for TemporalMedian {
@@ -87,29 +90,20 @@ impl DepthEstimator for TemporalMedian {
     }
 
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        self.window.update_relative(obs.odometry);
-        for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
+        self.raw.update(obs, &mut self.raw_out);
+        for ((slot, raw), h) in out.iter_mut().zip(&self.raw_out).zip(&mut self.history) {
+            if *raw == DepthEstimate::Missing(NoEstimate::NotMeasured) {
+                *slot = *raw;
                 continue;
-            };
-            let frames = self.window.relative(i);
-            if frames.len() >= self.config.n_pc {
-                self.stats.attempts += 1;
-                let (u, e) = solve_inverse_depth_with_excitation(frames, self.focal, *now);
-                match self.config.degeneracy.judge_at(1.0 / u, e.effective(), self.pixel_sigma, self.reference[i]) {
-                    Ok(z) => {
-                        let h = &mut self.history[i];
-                        if h.len() == self.config.m {
-                            h.remove(0);
-                        }
-                        h.push(z);
-                    }
-                    Err(_) => self.stats.rejected_degenerate += 1,
+            }
+            if let Some(z) = raw.depth() {
+                if h.len() == self.m {
+                    h.remove(0);
                 }
+                h.push(z);
             }
             self.sorted.clear();
-            self.sorted.extend_from_slice(&self.history[i]);
+            self.sorted.extend_from_slice(h);
             self.sorted.sort_by(f64::total_cmp);
             *slot = match self.sorted.len() {
                 0 => DepthEstimate::Missing(NoEstimate::TooFewFrames),
@@ -117,19 +111,9 @@ impl DepthEstimator for TemporalMedian {
                 n => DepthEstimate::valid(0.5 * (self.sorted[n / 2 - 1] + self.sorted[n / 2])),
             };
         }
-        self.window.push(obs.sample, obs.odometry, obs.features);
     }
 
     fn stats(&self) -> EstimatorStats {
-        self.stats
-    }
-}
-
-/// The one line a user adds: `registry.register(temporal_median::registration())`.
-pub fn registration() -> Registration {
-    Registration {
-        name: NAME,
-        summary: "median of the last m exact-ls estimates (example user estimator)",
-        build: |params, ctx| Ok(Box::new(TemporalMedian::new(parse_config(NAME, params)?, ctx)?)),
+        self.raw.stats()
     }
 }

@@ -1,0 +1,339 @@
+//! Typed, checked estimator parameters and the registry that reads them by name.
+//!
+//! An estimator's parameters are a serde type implementing [`EstimatorParams`]. Reading
+//! them is format-neutral: the registry takes any [`serde::Deserializer`] (a TOML value
+//! from an experiment file, a JSON value, later a Python dict) and erases it
+//! (`erased_serde`), so this crate knows no file format. [`EstimatorParams::check`] turns
+//! the parameters into a [`Checked`] value (linfa's `ParamGuard`): the only way to
+//! get one is through the range checks, and it builds a fresh estimator for every run
+//! without reading the parameters again.
+//!
+//! Registering is one call, `registry.register::<MyParams>()` or
+//! [`Registration::of::<MyParams>()`](Registration::of); no per-estimator shim.
+
+use std::fmt::Debug;
+use std::sync::Arc;
+
+use serde::de::DeserializeOwned;
+use vsloss_core::{DepthEstimator, EstimatorContext};
+
+use crate::EstimatorError;
+
+/// An estimator's parameters: what an experiment file writes under `[estimator]`.
+///
+/// `validate` holds the range checks; [`check`](EstimatorParams::check) runs them once and
+/// wraps the result in [`Checked`], which is what [`build`](EstimatorParams::build) takes.
+pub trait EstimatorParams: DeserializeOwned + Clone + Debug + Send + Sync + 'static {
+    /// The registered name, e.g. `paper-eq24`.
+    const NAME: &'static str;
+    /// One line for `vsloss list`.
+    const SUMMARY: &'static str;
+    /// The estimator these parameters build.
+    type Estimator: DepthEstimator + 'static;
+
+    /// Range checks; errors name the parameter ([`EstimatorError::InvalidParameter`]).
+    fn validate(&self) -> Result<(), EstimatorError>;
+
+    /// A fresh estimator for one run. The registry has validated `ctx`
+    /// ([`crate::validate_context`]) before it calls this.
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError>;
+
+    /// The number of past images the estimator uses, for reports (`n_pc`).
+    fn window_size(&self) -> Option<usize> {
+        None
+    }
+
+    /// Validates once and returns the checked parameters.
+    fn check(self) -> Result<Checked<Self>, EstimatorError> {
+        self.validate()?;
+        Ok(Checked(self))
+    }
+}
+
+/// Parameters that passed [`EstimatorParams::check`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checked<P>(P);
+
+impl<P> Checked<P> {
+    /// The validated parameters.
+    pub fn params(&self) -> &P {
+        &self.0
+    }
+
+    /// The parameters, giving up the guarantee.
+    pub fn into_inner(self) -> P {
+        self.0
+    }
+}
+
+impl<P> std::ops::Deref for Checked<P> {
+    type Target = P;
+    fn deref(&self) -> &P {
+        &self.0
+    }
+}
+
+/// Checked parameters of some estimator, with the type erased: what an experiment keeps
+/// per case and builds each run's estimator from.
+pub trait BuildEstimator: Debug + Send + Sync {
+    /// The registered name.
+    fn name(&self) -> &'static str;
+    /// Validates the context and builds a fresh estimator.
+    fn build(&self, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError>;
+    /// The window size `n_pc`, for estimators that have one.
+    fn window_size(&self) -> Option<usize>;
+}
+
+impl<P: EstimatorParams> BuildEstimator for Checked<P> {
+    fn name(&self) -> &'static str {
+        P::NAME
+    }
+
+    fn build(&self, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+        crate::validate_context(P::NAME, ctx)?;
+        Ok(Box::new(P::build(self, ctx)?))
+    }
+
+    fn window_size(&self) -> Option<usize> {
+        self.0.window_size()
+    }
+}
+
+/// A checked estimator specification, shared by every run of a case.
+pub type CheckedSpec = Arc<dyn BuildEstimator>;
+
+type ParseFn = fn(&mut dyn erased_serde::Deserializer<'_>) -> Result<CheckedSpec, EstimatorError>;
+
+/// One registered estimator.
+#[derive(Clone, Copy)]
+pub struct Registration {
+    /// Name used in experiment files.
+    pub name: &'static str,
+    /// One-line description for `vsloss list`.
+    pub summary: &'static str,
+    parse: ParseFn,
+}
+
+impl Debug for Registration {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Registration").field("name", &self.name).finish()
+    }
+}
+
+impl Registration {
+    /// The registration of the estimator whose parameters are `P`.
+    pub fn of<P: EstimatorParams>() -> Self {
+        Registration { name: P::NAME, summary: P::SUMMARY, parse: parse_checked::<P> }
+    }
+
+    /// Reads and checks this estimator's parameters from any deserializer.
+    pub fn check<'de, D: serde::Deserializer<'de>>(&self, params: D) -> Result<CheckedSpec, EstimatorError> {
+        let mut erased = <dyn erased_serde::Deserializer>::erase(params);
+        (self.parse)(&mut erased)
+    }
+}
+
+/// Reads `P`, keeping the path of the field a type error is about, then checks it.
+fn parse_checked<P: EstimatorParams>(
+    d: &mut dyn erased_serde::Deserializer<'_>,
+) -> Result<CheckedSpec, EstimatorError> {
+    let params: P = serde_path_to_error::deserialize(d).map_err(|e| {
+        let reason = e.inner().to_string();
+        let mut key: Vec<String> =
+            e.path().iter().filter(|s| !matches!(s, serde_path_to_error::Segment::Unknown)).map(segment).collect();
+        // An unknown key fails before it enters the path: name it from the message.
+        if let Some(field) = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
+            key.push(field.to_string());
+        }
+        EstimatorError::Config { estimator: P::NAME.to_string(), key: join(&key), reason }
+    })?;
+    Ok(Arc::new(params.check()?))
+}
+
+fn segment(s: &serde_path_to_error::Segment) -> String {
+    match s {
+        serde_path_to_error::Segment::Seq { index } => format!("[{index}]"),
+        other => other.to_string(),
+    }
+}
+
+fn join(parts: &[String]) -> String {
+    let mut out = String::new();
+    for p in parts {
+        if !out.is_empty() && !p.starts_with('[') {
+            out.push('.');
+        }
+        out.push_str(p);
+    }
+    out
+}
+
+/// The set of estimators an experiment can name.
+#[derive(Debug, Clone, Default)]
+pub struct Registry {
+    entries: Vec<Registration>,
+}
+
+impl Registry {
+    /// Every estimator shipped with vsloss.
+    pub fn builtin() -> Self {
+        let mut r = Registry::default();
+        r.register::<crate::paper_eq24::PaperEq24Config>();
+        r.register::<crate::exact_ls::ExactLsConfig>();
+        r.register::<crate::focal_refinement::FocalRefinementConfig>();
+        r.register::<crate::argmin_ls::ArgminLsConfig>();
+        r.register::<crate::robust_huber::RobustHuberConfig>();
+        r.register::<crate::kalman::KalmanConfig>();
+        r.register::<crate::corke_flow::CorkeFlowConfig>();
+        r.register::<crate::active_sfm::ActiveSfmConfig>();
+        r
+    }
+
+    /// Adds (or replaces) the estimator whose parameters are `P`.
+    pub fn register<P: EstimatorParams>(&mut self) {
+        self.add(Registration::of::<P>());
+    }
+
+    /// Adds (or replaces) a registration.
+    pub fn add(&mut self, registration: Registration) {
+        self.entries.retain(|r| r.name != registration.name);
+        self.entries.push(registration);
+    }
+
+    /// The registered estimators, in registration order.
+    pub fn entries(&self) -> &[Registration] {
+        &self.entries
+    }
+
+    /// Looks an estimator up by name.
+    pub fn get(&self, name: &str) -> Result<&Registration, EstimatorError> {
+        self.entries.iter().find(|r| r.name == name).ok_or_else(|| EstimatorError::UnknownEstimator {
+            name: name.to_string(),
+            known: self.entries.iter().map(|r| r.name).collect::<Vec<_>>().join(", "),
+        })
+    }
+
+    /// Reads and checks the named estimator's parameters.
+    pub fn check<'de, D: serde::Deserializer<'de>>(
+        &self,
+        name: &str,
+        params: D,
+    ) -> Result<CheckedSpec, EstimatorError> {
+        self.get(name)?.check(params)
+    }
+
+    /// Reads, checks and builds the named estimator in one go (tests, benchmarks).
+    pub fn build<'de, D: serde::Deserializer<'de>>(
+        &self,
+        name: &str,
+        params: D,
+        ctx: &EstimatorContext,
+    ) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+        self.check(name, params)?.build(ctx)
+    }
+}
+
+/// No parameters: every estimator's defaults (a format-neutral empty map).
+pub fn defaults(
+) -> serde::de::value::MapDeserializer<'static, std::iter::Empty<(&'static str, u8)>, serde::de::value::Error> {
+    serde::de::value::MapDeserializer::new(std::iter::empty())
+}
+
+/// Only a window size `n_pc` (a format-neutral one-entry map), for benchmarks and tests.
+pub fn window_params(
+    n_pc: usize,
+) -> serde::de::value::MapDeserializer<'static, std::array::IntoIter<(&'static str, usize), 1>, serde::de::value::Error>
+{
+    serde::de::value::MapDeserializer::new([("n_pc", n_pc)].into_iter())
+}
+
+// The three estimators below keep their own files (another work item moves them onto the
+// windowed driver); their registration glue lives here until then.
+impl EstimatorParams for crate::argmin_ls::ArgminLsConfig {
+    const NAME: &'static str = crate::argmin_ls::NAME;
+    const SUMMARY: &'static str = "Gauss-Newton (argmin) on criterion (19) or on the multi-view reprojection error";
+    type Estimator = crate::argmin_ls::ArgminLs;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        crate::argmin_ls::ArgminLsConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
+        crate::argmin_ls::ArgminLs::new(params.params().clone(), ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+impl EstimatorParams for crate::robust_huber::RobustHuberConfig {
+    const NAME: &'static str = crate::robust_huber::NAME;
+    const SUMMARY: &'static str = "Huber loss on criterion (19) in 1/z, a QP solved by clarabel, for outliers";
+    type Estimator = crate::robust_huber::RobustHuber;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        crate::robust_huber::RobustHuberConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
+        crate::robust_huber::RobustHuber::new(params.params().clone(), ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+impl EstimatorParams for crate::focal_refinement::FocalRefinementConfig {
+    const NAME: &'static str = crate::focal_refinement::NAME;
+    const SUMMARY: &'static str = "joint focal length and depths over the window (LM, Schur complement on f)";
+    type Estimator = crate::focal_refinement::FocalRefinement;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        crate::focal_refinement::FocalRefinementConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
+        crate::focal_refinement::FocalRefinement::new(params.params().clone(), ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Type errors carry the path of the field, nested ones too; unknown keys their name.
+    #[test]
+    fn parameter_errors_name_their_key() {
+        let reg = Registry::builtin();
+        let key = |name: &str, v: serde_json::Value| match reg.check(name, v) {
+            Err(EstimatorError::Config { key, .. }) | Err(EstimatorError::InvalidParameter { key, .. }) => key,
+            other => panic!("expected an error, got {other:?}"),
+        };
+        assert_eq!(key("kalman", serde_json::json!({ "warmup": 1.5 })), "warmup");
+        assert_eq!(key("argmin-ls", serde_json::json!({ "criterion": "foo" })), "criterion");
+        assert_eq!(
+            key("paper-eq24", serde_json::json!({ "degeneracy": { "min_depth": "x" } })),
+            "degeneracy.min_depth"
+        );
+        assert_eq!(key("active-sfm", serde_json::json!({ "h": [1.0, "x"] })), "h[1]");
+        assert_eq!(key("exact-ls", serde_json::json!({ "npc": 3 })), "npc");
+        assert_eq!(key("exact-ls", serde_json::json!({ "n_pc": 0 })), "n_pc");
+    }
+
+    #[test]
+    fn checked_spec_builds_with_a_validated_context() {
+        let reg = Registry::builtin();
+        let spec = reg.check("exact-ls", window_params(7)).unwrap();
+        assert_eq!(spec.window_size(), Some(7));
+        assert_eq!(spec.name(), "exact-ls");
+        let ctx = EstimatorContext {
+            n_points: 2,
+            sampling_period: 0.05,
+            focal: 800.0,
+            pixel_sigma: 0.0,
+            odometry_sigma: 0.0,
+            desired_depths: vec![1.0, 0.0],
+        };
+        for r in reg.entries() {
+            let err = reg.build(r.name, defaults(), &ctx).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(err.contains("context.desired_depths"), "{}: {err}", r.name);
+        }
+    }
+}
