@@ -84,7 +84,7 @@ use vsloss_core::estimator::{
 use vsloss_core::{CameraToWorld, Pixel};
 
 use crate::affine::{reference_depths, validate_window, DegeneracyRule, Excitation};
-use crate::EstimatorError;
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "algebraic-ls";
@@ -105,11 +105,20 @@ impl Default for AlgebraicLsConfig {
     }
 }
 
-impl AlgebraicLsConfig {
-    /// Range checks.
-    pub fn validate(&self) -> Result<(), EstimatorError> {
+impl EstimatorParams for AlgebraicLsConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str =
+        "criterion (19) scaled by alpha1, closed form from sliding Plücker sums: O(1) in n_pc";
+    type Estimator = AlgebraicLs;
+    fn validate(&self) -> Result<(), EstimatorError> {
         validate_window(NAME, self.n_pc)?;
         self.degeneracy.validate(NAME)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<AlgebraicLs, EstimatorError> {
+        AlgebraicLs::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
     }
 }
 
@@ -249,7 +258,7 @@ pub struct AlgebraicLs {
 impl AlgebraicLs {
     /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: AlgebraicLsConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
-        config.validate()?;
+        EstimatorParams::validate(&config)?;
         crate::validate_context(NAME, ctx)?;
         Ok(AlgebraicLs {
             config,
