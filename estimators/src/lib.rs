@@ -22,6 +22,7 @@ pub mod exact_ls;
 pub mod focal_refinement;
 pub mod kalman;
 pub mod paper_eq24;
+pub mod paper_eq24_adaptive;
 pub mod registry;
 pub mod robust_huber;
 #[cfg(test)]

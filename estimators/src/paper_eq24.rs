@@ -110,7 +110,7 @@ pub struct Eq24 {
 
 /// `Num_j`, `Den_j` of eq. 24 and the frame's `b_X`, `b_Y`, as printed.
 #[inline(always)]
-fn eq24_terms(a: &crate::affine::AffineTerms, f: f64, xt: f64, yt: f64) -> (f64, f64) {
+pub(crate) fn eq24_terms(a: &crate::affine::AffineTerms, f: f64, xt: f64, yt: f64) -> (f64, f64) {
     let (a1, a2, a3) = (a.alpha1, a.alpha2, a.alpha3);
     let [t1, t2, t3] = a.t;
     let num = a2 * t3 * (-a2 * t3 / a1 + 2.0 * f * t1) - a1 * f * f * t1 * t1

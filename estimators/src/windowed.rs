@@ -96,6 +96,7 @@ pub trait WindowSolve: Send {
 pub struct Windowed<S> {
     solver: S,
     n_pc: usize,
+    min_frames: usize,
     degeneracy: DegeneracyRule,
     pixel_sigma: f64,
     reference_depths: Vec<f64>,
@@ -119,6 +120,7 @@ impl<S: WindowSolve> Windowed<S> {
         Ok(Windowed {
             solver,
             n_pc,
+            min_frames: n_pc,
             degeneracy,
             pixel_sigma: ctx.pixel_sigma,
             reference_depths: ctx.desired_depths.clone(),
@@ -126,6 +128,21 @@ impl<S: WindowSolve> Windowed<S> {
             stats: EstimatorStats::default(),
             last_candidate: vec![None; ctx.n_points],
         })
+    }
+
+    /// Solves as soon as a point's window holds `min_frames` frames (`1..=n_pc`), over
+    /// all the frames it holds up to `n_pc`, instead of waiting for `n_pc` (an adaptive
+    /// window chooses its own length within them).
+    pub fn with_min_frames(mut self, min_frames: usize) -> Result<Self, EstimatorError> {
+        if !(1..=self.n_pc).contains(&min_frames) {
+            return Err(EstimatorError::invalid(
+                S::NAME,
+                "n_min",
+                format!("must be within 1..={} (the window), got {min_frames}", self.n_pc),
+            ));
+        }
+        self.min_frames = min_frames;
+        Ok(self)
     }
 
     /// The solver.
@@ -173,17 +190,18 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
     }
 
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let n_pc = self.n_pc;
         self.window.update_shared(obs.odometry);
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
             let Some(now) = *feature else {
                 *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
                 continue;
             };
-            if self.window.len(i) < n_pc {
+            let held = self.window.len(i);
+            if held < self.min_frames {
                 *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
                 continue;
             }
+            let n_pc = held.min(self.n_pc);
             self.stats.attempts += 1;
             let solved = match self.window.aligned(i, n_pc) {
                 Some(frames) => solve_aligned(&mut self.solver, i, &frames, now),
