@@ -66,6 +66,8 @@ pub enum ControlStatus {
     Svd,
     /// Fewer than three points (rank-deficient 6-DOF task): the camera holds still.
     HeldStill,
+    /// The initialisation phase: the prescribed screw, the law is not applied.
+    Initialisation,
 }
 
 /// The output of one control step.

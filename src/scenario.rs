@@ -38,6 +38,27 @@ pub struct Scenario {
     pub divergence_px: f64,
     /// Allows `start == goal` (a task with nothing to do, for tests of no motion).
     pub allow_start_at_goal: bool,
+    /// An optional exciting motion before the task (the paper's initialisation phase).
+    pub initialisation: Option<InitialisationPhase>,
+}
+
+/// An exciting motion before the IBVS task: the paper's remark after Fig. 5 notes that the
+/// early depth estimate is unsuitable and that "an initialization phase can be realized".
+///
+/// For the first `duration` seconds of the run the camera follows the constant screw
+/// `screw` (applied by the plant and measured by the odometry like any other) and the
+/// control law is not applied; the estimator sees the images and the odometry as usual,
+/// and Algorithm 1 holds its estimates. The task then starts from wherever the phase
+/// left the camera and lasts [`Scenario::duration`], so the run lasts
+/// [`Scenario::run_duration`]. Times in loss windows and figures are run times, from the
+/// start of the phase.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialisationPhase {
+    /// Length of the phase, s; a multiple of `T_e`.
+    pub duration: f64,
+    /// The screw `(V, Omega)` held during the phase, in `F_C`: m/s and rad/s.
+    pub screw: [f64; 6],
 }
 
 fn default_divergence() -> f64 {
@@ -59,6 +80,7 @@ impl Default for Scenario {
             depth_in_l: DepthInL::Estimated,
             divergence_px: default_divergence(),
             allow_start_at_goal: false,
+            initialisation: None,
         }
     }
 }
@@ -73,9 +95,24 @@ pub struct Goal {
 }
 
 impl Scenario {
-    /// Number of samples, `duration / T_e + 1`.
+    /// Number of samples, `run_duration / T_e + 1`.
     pub fn n_samples(&self) -> usize {
-        (self.duration / self.sampling_period).round() as usize + 1
+        (self.run_duration() / self.sampling_period).round() as usize + 1
+    }
+
+    /// Length of the initialisation phase, s (0 without one).
+    pub fn initialisation_duration(&self) -> f64 {
+        self.initialisation.map_or(0.0, |p| p.duration)
+    }
+
+    /// The whole run: the initialisation phase, then the task, s.
+    pub fn run_duration(&self) -> f64 {
+        self.initialisation_duration() + self.duration
+    }
+
+    /// The first sample of the task proper (after the initialisation phase).
+    pub fn task_start_sample(&self) -> usize {
+        (self.initialisation_duration() / self.sampling_period).round() as usize
     }
 
     /// Start pose `H_O/C(0)`.
@@ -140,6 +177,24 @@ impl Scenario {
                 format!("{key}.duration"),
                 format!("gives {} samples; at most 1e7 are allowed", ratio.round()),
             ));
+        }
+        if let Some(phase) = &self.initialisation {
+            let d = phase.duration;
+            let r = d / te;
+            if !(d.is_finite() && d >= 0.0) || (r - r.round()).abs() > 1e-6 * r.max(1.0) || r.round() > 1e7 {
+                return Err(CoreError::invalid(
+                    format!("{key}.initialisation.duration"),
+                    format!(
+                        "must be a finite multiple of sampling_period ({te} s) >= 0 s, at most 1e7 samples, got {d}"
+                    ),
+                ));
+            }
+            if !phase.screw.iter().all(|v| v.is_finite() && v.abs() <= 1e3) {
+                return Err(CoreError::invalid(
+                    format!("{key}.initialisation.screw"),
+                    "every component must be finite, at most 1e3 m/s or rad/s in magnitude",
+                ));
+            }
         }
         if !(self.gain.is_finite() && self.gain > 0.0) {
             return Err(CoreError::invalid(

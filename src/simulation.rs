@@ -46,7 +46,7 @@ use serde::Serialize;
 use crate::camera::{Camera, Pixel, Unprojectable};
 use crate::error::CoreError;
 use crate::estimator::{DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation};
-use crate::ibvs::{ControlPoint, ControlStatus, DepthInL, IbvsLaw};
+use crate::ibvs::{ControlOutput, ControlPoint, ControlStatus, DepthInL, IbvsLaw};
 use crate::loss::LossSchedule;
 use crate::pose::CameraToWorld;
 use crate::predictor::{predict_feature, FeatureDepth};
@@ -241,7 +241,7 @@ impl RunSpec {
     pub fn validate(&self) -> Result<(), CoreError> {
         self.scenario.validate("scenario")?;
         self.sensors.validate("sensors")?;
-        self.losses.validate("losses", self.scenario.duration, self.scenario.landmark.len())
+        self.losses.validate("losses", self.scenario.run_duration(), self.scenario.landmark.len())
     }
 
     /// Validates once and returns the checked spec, the only kind [`simulate`] accepts.
@@ -313,6 +313,8 @@ pub fn simulate(
     let te = sc.sampling_period;
     let landmark = sc.landmark_points();
     let law = IbvsLaw { gain: sc.gain, mean_interaction: sc.depth_in_l == DepthInL::Mean };
+    let run_duration = sc.run_duration();
+    let task_start = sc.task_start_sample();
     let outlier_bounds = camera.bounds(spec.sensors.outlier_half_width);
 
     let mut noise = NoiseSource::new(spec.seed, spec.run);
@@ -350,7 +352,7 @@ pub fn simulate(
     for k in 0..n_samples {
         let time = k as f64 * te;
         noise.draw(n, &mut draws);
-        let image_lost = spec.losses.image_lost(time, sc.duration);
+        let image_lost = spec.losses.image_lost(time, run_duration);
 
         // 1. Sensing.
         for i in 0..n {
@@ -365,7 +367,7 @@ pub fn simulate(
             };
             p.unprojectable = projected.err();
             measured[i] = match projected {
-                Ok(px) if !spec.losses.hidden(time, sc.duration, i) => {
+                Ok(px) if !spec.losses.hidden(time, run_duration, i) => {
                     Some(corrupt_pixel(&spec.sensors, px, draws.pixel[i], draws.outlier[i], outlier_bounds))
                 }
                 _ => None,
@@ -439,7 +441,12 @@ pub fn simulate(
                 z_star: goal.depths[i],
             });
         }
-        let control = law.control(&control_points);
+        let control = match sc.initialisation {
+            Some(phase) if k < task_start => {
+                ControlOutput { screw: Vector6::from(phase.screw), status: ControlStatus::Initialisation }
+            }
+            _ => law.control(&control_points),
+        };
         if control.status == ControlStatus::HeldStill {
             held_still_samples += 1;
         }

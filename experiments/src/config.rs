@@ -568,7 +568,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
             ));
         }
         if let Some([a, _]) = file.rmse_window {
-            let d = c.spec.scenario.duration;
+            let d = c.spec.scenario.run_duration();
             if a > d + 1e-9 {
                 return Err(top_err(
                     "rmse_window",

@@ -244,7 +244,7 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
     let mut window_error = Moments::default();
     let first = unit.block as u64 * BLOCK_RUNS;
     let last = (first + BLOCK_RUNS).min(case.runs as u64);
-    let window = exp.rmse_window.unwrap_or((0.0, case.spec.scenario.duration));
+    let window = exp.rmse_window.unwrap_or((0.0, case.spec.scenario.run_duration()));
     let mut runs = Vec::with_capacity((last - first) as usize);
     let recorded = record && record_cases(exp).contains(&unit.case);
     let mut record_zero = RunZero::default();
