@@ -20,6 +20,8 @@
 use nalgebra::{DMatrix, Matrix6};
 
 use crate::ibvs::{interaction_rows, DepthInL};
+use crate::scenario::Goal;
+use crate::simulation::{Observer, SampleView};
 
 /// Singular values below this fraction of the largest count as zero for the rank and
 /// the pseudo-inverse (the same cut-off as the control law's SVD fallback).
@@ -99,6 +101,23 @@ pub fn controller_interaction(points: &[DiagnosticPoint], mode: DepthInL) -> DMa
     }
 }
 
+/// The smallest and largest real parts of the eigenvalues of `m`.
+///
+/// The Schur iteration runs on `(m - mu I) / scale` (`mu` the mean of the diagonal,
+/// `scale` the largest entry left): near the identity, which is the ideal case, the
+/// unshifted iteration stalls on off-diagonal entries of a few ulps.
+fn eigen_real_range(m: &Matrix6<f64>) -> Option<(f64, f64)> {
+    let mu = m.trace() / 6.0;
+    let centred = m - Matrix6::identity() * mu;
+    let scale = centred.amax();
+    if scale == 0.0 {
+        return Some((mu, mu));
+    }
+    let schur = (centred / scale).try_schur(DECOMPOSITION_TOLERANCE, MAX_DECOMPOSITION_ITERATIONS)?;
+    let re = schur.complex_eigenvalues().map(|c| mu + scale * c.re);
+    Some((re.min(), re.max()))
+}
+
 /// Computes the diagnostics, or `None` in a degenerate situation (see the module doc).
 pub fn servo_diagnostics(points: &[DiagnosticPoint], mode: DepthInL) -> Option<ServoDiagnostics> {
     if points.len() < 3 {
@@ -116,11 +135,7 @@ pub fn servo_diagnostics(points: &[DiagnosticPoint], mode: DepthInL) -> Option<S
     let rank = svd.singular_values.iter().filter(|s| **s > cutoff).count();
     let pinv = svd.pseudo_inverse(cutoff).ok()?;
     let product = pinv * l_true;
-    let m = Matrix6::from_iterator(product.iter().copied());
-    let schur = m.try_schur(DECOMPOSITION_TOLERANCE, MAX_DECOMPOSITION_ITERATIONS)?;
-    let eigen = schur.complex_eigenvalues();
-    let eigen_real_min = eigen.iter().map(|c| c.re).fold(f64::INFINITY, f64::min);
-    let eigen_real_max = eigen.iter().map(|c| c.re).fold(f64::NEG_INFINITY, f64::max);
+    let (eigen_real_min, eigen_real_max) = eigen_real_range(&Matrix6::from_iterator(product.iter().copied()))?;
     let depth_relative_error_max = points.iter().map(|p| (p.z_used / p.z_true - 1.0).abs()).fold(0.0_f64, f64::max);
     let out =
         ServoDiagnostics { rank, singular_min, singular_max, eigen_real_min, eigen_real_max, depth_relative_error_max };
@@ -128,6 +143,84 @@ pub fn servo_diagnostics(points: &[DiagnosticPoint], mode: DepthInL) -> Option<S
         .iter()
         .all(|v| v.is_finite());
     finite.then_some(out)
+}
+
+/// The diagnostics of one sample, as [`ServoObserver`] records them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiagnosticsRow {
+    /// Sample index `k`.
+    pub sample: usize,
+    /// Run time, s.
+    pub time: f64,
+    /// `None` when the controller had fewer than three points or a decomposition failed.
+    pub servo: Option<ServoDiagnostics>,
+    /// `||s - s*||` over the points the controller uses, px (`None` with none).
+    pub measured_error_px: Option<f64>,
+    /// `||s_true - s*||` over every point the true camera images, px (`None` with none).
+    pub true_error_px: Option<f64>,
+    /// `||(V, Omega)||` of the screw computed at `k`.
+    pub screw_norm: f64,
+}
+
+/// An [`Observer`] that computes the servo diagnostics at every sample it is given.
+///
+/// The true interaction matrix uses the true camera's focal length for the true
+/// features; `L_hat` uses the focal length the robot believes. With a focal error the two
+/// normalisations differ, and the eigenvalues then describe `L_hat^+ L` as each side
+/// sees it (an approximation of the loop's linearisation).
+#[derive(Debug, Clone)]
+pub struct ServoObserver {
+    mode: DepthInL,
+    true_focal: f64,
+    goal: Goal,
+    scratch: Vec<DiagnosticPoint>,
+    /// One row per observed sample.
+    pub rows: Vec<DiagnosticsRow>,
+}
+
+impl ServoObserver {
+    /// An observer for a run with this depth-in-`L` mode, true focal length (px) and goal.
+    pub fn new(mode: DepthInL, true_focal: f64, goal: Goal) -> Self {
+        ServoObserver { mode, true_focal, goal, scratch: Vec::new(), rows: Vec::new() }
+    }
+}
+
+fn norm(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, count) = values.fold((0.0, 0usize), |(s, c), v| (s + v * v, c + 1));
+    (count > 0).then(|| sum.sqrt())
+}
+
+impl Observer for ServoObserver {
+    fn observe(&mut self, view: &SampleView<'_>) {
+        let f_hat = view.focal;
+        self.scratch.clear();
+        for (i, p) in view.points.iter().enumerate() {
+            let (Some(cur), Some(z), Some(truth), Some(star), Some(&z_star)) =
+                (p.current, p.depth_in_l, p.true_pixel, self.goal.features.get(i), self.goal.depths.get(i))
+            else {
+                continue;
+            };
+            self.scratch.push(DiagnosticPoint {
+                s: [cur.x / f_hat, cur.y / f_hat],
+                s_star: [star.x / f_hat, star.y / f_hat],
+                z_used: z,
+                z_star,
+                s_true: [truth.x / self.true_focal, truth.y / self.true_focal],
+                z_true: p.true_depth,
+            });
+        }
+        let goal = &self.goal.features;
+        let measured = view.points.iter().zip(goal).filter_map(|(p, g)| Some(p.current?.distance(g)));
+        let truth = view.points.iter().zip(goal).filter_map(|(p, g)| Some(p.true_pixel?.distance(g)));
+        self.rows.push(DiagnosticsRow {
+            sample: view.sample,
+            time: view.time,
+            servo: servo_diagnostics(&self.scratch, self.mode),
+            measured_error_px: norm(measured),
+            true_error_px: norm(truth),
+            screw_norm: view.screw.norm(),
+        });
+    }
 }
 
 #[cfg(test)]
