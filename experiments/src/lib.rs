@@ -12,6 +12,7 @@ pub mod engine;
 pub mod error;
 pub mod figspec;
 pub mod figures;
+pub mod loss_study;
 pub mod output;
 pub mod pipeline;
 pub mod render;
