@@ -9,20 +9,28 @@
 //! 0.5 s.
 //!
 //! A run **succeeds** at a horizon when every true feature is within 1 px of `s*` there.
-//! A failing run is classified by its state over the last 2 s before the horizon, in this
-//! order:
-//! 1. **unstable**: the smallest real part of the eigenvalues of `L_hat^+ L` is negative
-//!    at some diagnostics sample: `e = 0` is locally unstable with these depths;
-//! 2. **slow**: that smallest real part is below [`SLOW_EIGENVALUE`] (a time constant
+//! The local stability of the goal is judged with the depths the controller holds: the
+//! eigenvalues of `L_hat(s*, z_L)^+ L(s*, Z*)`, the linearisation of the loop at `e = 0`
+//! (true depths at the goal are `Z*`). A failing run is classified over the last 2 s
+//! before the horizon, in this order:
+//! 1. **unstable**: that matrix has an eigenvalue with a negative real part at some
+//!    diagnostics sample: with these held depths `e = 0` repels the loop;
+//! 2. **slow**: its smallest real part is below [`SLOW_EIGENVALUE`] (a time constant
 //!    above `1 / (lambda 0.1)` = 20 s);
-//! 3. **equilibrium**: the screw norm at the horizon is below [`STILL_SCREW`]: the loop
-//!    has stopped away from `s*`;
+//! 3. **equilibrium**: `e = 0` is locally stable, yet the true feature error changed by
+//!    less than [`STATIONARY_RELATIVE`] over the last 5 s: the loop rests at another
+//!    equilibrium, where the measured error lies in the null space of `L_hat^+` (the
+//!    screw there is the noise's jitter);
 //! 4. **drift**: a depth in `L` moved by more than [`DRIFT_RELATIVE`] over the last 5 s;
 //! 5. **other**.
+//!
+//! The eigenvalues of `L_hat^+ L` at the *current* features (the servo diagnostics) are
+//! reported beside them; away from the goal they describe the loop where it is, not the
+//! stability of `e = 0`.
 
 use rayon::prelude::*;
 use serde::Serialize;
-use vsloss_core::diagnostics::ServoObserver;
+use vsloss_core::diagnostics::{servo_diagnostics, DiagnosticPoint, ServoObserver};
 use vsloss_core::scenario::InitialisationPhase;
 use vsloss_core::simulation::{Observer, SampleView};
 use vsloss_core::{
@@ -34,8 +42,9 @@ use crate::error::ExperimentError;
 
 /// Smallest real part under which a mode counts as slow.
 pub const SLOW_EIGENVALUE: f64 = 0.1;
-/// Screw norm under which the camera counts as still.
-pub const STILL_SCREW: f64 = 1e-3;
+/// Relative change of the true feature error over 5 s under which a failing run counts
+/// as resting at an equilibrium.
+pub const STATIONARY_RELATIVE: f64 = 0.1;
 /// Relative change of a depth in `L` over 5 s that counts as drift.
 pub const DRIFT_RELATIVE: f64 = 0.01;
 /// Final error under which a run succeeds, px.
@@ -83,11 +92,11 @@ pub fn settings() -> Vec<Setting> {
         },
         Setting {
             name: "eq24-gated-init",
-            label: "paper-eq24, 2 % gate, 1 s lateral initialisation phase",
+            label: "paper-eq24, 2 % gate, 2 s lateral initialisation phase (0.25 m/s)",
             estimator: "paper-eq24",
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
-            initialisation: Some(InitialisationPhase { duration: 1.0, screw: [0.2, 0.0, 0.0, 0.0, 0.0, 0.0] }),
+            initialisation: Some(InitialisationPhase { duration: 2.0, screw: [0.25, 0.0, 0.0, 0.0, 0.0, 0.0] }),
         },
         Setting {
             name: "eq24-adaptive",
@@ -122,11 +131,11 @@ pub fn settings() -> Vec<Setting> {
 pub enum EndState {
     /// Every feature within 1 px.
     Success,
-    /// `L_hat^+ L` has an eigenvalue with a negative real part.
+    /// The goal's linearisation has an eigenvalue with a negative real part.
     Unstable,
     /// Its smallest real part is below [`SLOW_EIGENVALUE`].
     Slow,
-    /// The camera is still away from `s*`.
+    /// The loop rests away from `s*` although `e = 0` is locally stable.
     Equilibrium,
     /// A depth in `L` is drifting.
     Drift,
@@ -161,6 +170,12 @@ impl EndState {
 /// Per-sample values the classification needs.
 #[derive(Debug, Clone, Default)]
 struct Trace {
+    /// `(sample, smallest real part at the goal)`, every diagnostics sample.
+    goal_eigen: Vec<(usize, Option<f64>)>,
+    goal: Option<vsloss_core::scenario::Goal>,
+    true_focal: f64,
+    every: usize,
+    scratch: Vec<DiagnosticPoint>,
     screw_norm: Vec<f64>,
     /// Depths in `L` per point (NaN where a point is not in `L`).
     depth_in_l: Vec<Vec<f64>>,
@@ -170,6 +185,23 @@ struct Trace {
 
 impl Observer for Trace {
     fn observe(&mut self, view: &SampleView<'_>) {
+        if let Some(goal) = self.goal.as_ref().filter(|_| view.sample % self.every == 0) {
+            self.scratch.clear();
+            for ((p, star), &z_star) in view.points.iter().zip(&goal.features).zip(&goal.depths) {
+                let Some(z) = p.depth_in_l else { continue };
+                self.scratch.push(DiagnosticPoint {
+                    s: [star.x / view.focal, star.y / view.focal],
+                    s_star: [star.x / view.focal, star.y / view.focal],
+                    z_used: z,
+                    z_star,
+                    s_true: [star.x / self.true_focal, star.y / self.true_focal],
+                    z_true: z_star,
+                });
+            }
+            let mode = if self.scratch.is_empty() { DepthInL::True } else { DepthInL::Estimated };
+            let eig = servo_diagnostics(&self.scratch, mode).map(|d| d.eigen_real_min);
+            self.goal_eigen.push((view.sample, eig));
+        }
         self.screw_norm.push(view.screw.norm());
         self.depth_in_l.push(view.points.iter().map(|p| p.depth_in_l.unwrap_or(f64::NAN)).collect());
         self.depth_error
@@ -193,8 +225,14 @@ pub struct RunRow {
     pub time_to_1px_s: Option<f64>,
     /// The classified end state.
     pub end_state: &'static str,
-    /// Smallest real part of the eigenvalues of `L_hat^+ L` over the last 2 s.
+    /// Smallest real part of the eigenvalues of the goal's linearisation
+    /// `L_hat(s*, z_L)^+ L(s*, Z*)` over the last 2 s.
+    pub goal_eigen_real_min: Option<f64>,
+    /// Smallest real part of the eigenvalues of `L_hat^+ L` at the current features over
+    /// the last 2 s.
     pub eigen_real_min: Option<f64>,
+    /// Relative change of the largest true feature error over the last 5 s.
+    pub error_change: f64,
     /// Screw norm at the horizon.
     pub screw_norm: f64,
     /// Largest relative change of a depth in `L` over the last 5 s.
@@ -249,7 +287,7 @@ fn run_one(
     let sc = &spec.scenario;
     let te = sc.sampling_period;
     let every = (0.5 / te).round().max(1.0) as usize;
-    let mut trace = Trace::default();
+    let mut trace = Trace { goal: Some(spec.goal().clone()), true_focal: sc.camera.focal, every, ..Trace::default() };
     let mut errors = ErrorTrace { goal: spec.goal().features.clone(), worst: Vec::new() };
     let mut servo = ServoObserver::new(sc.depth_in_l, sc.camera.focal, spec.goal().clone());
     let outcome = simulate(
@@ -280,8 +318,15 @@ fn run_one(
             .filter(|r| (from..=k_end).contains(&r.sample))
             .filter_map(|r| r.servo.map(|d| d.eigen_real_min))
             .reduce(f64::min);
+        let goal_eigen_real_min = trace
+            .goal_eigen
+            .iter()
+            .filter(|(k, _)| (from..=k_end).contains(k))
+            .filter_map(|(_, e)| *e)
+            .reduce(f64::min);
         let screw_norm = trace.screw_norm[k_end];
         let back = k_end.saturating_sub((5.0 / te).round() as usize);
+        let error_change = (errors.worst[k_end] / errors.worst[back] - 1.0).abs();
         let depth_drift = trace.depth_in_l[k_end]
             .iter()
             .zip(&trace.depth_in_l[back])
@@ -293,11 +338,11 @@ fn run_one(
             errs.iter().copied().fold(f64::NEG_INFINITY, f64::max) - errs.iter().copied().fold(f64::INFINITY, f64::min);
         let end_state = if final_error_px <= SUCCESS_PX {
             EndState::Success
-        } else if eigen_real_min.is_some_and(|e| e < 0.0) {
+        } else if goal_eigen_real_min.is_some_and(|e| e < 0.0) {
             EndState::Unstable
-        } else if eigen_real_min.is_some_and(|e| e < SLOW_EIGENVALUE) {
+        } else if goal_eigen_real_min.is_some_and(|e| e < SLOW_EIGENVALUE) {
             EndState::Slow
-        } else if screw_norm < STILL_SCREW {
+        } else if error_change < STATIONARY_RELATIVE {
             EndState::Equilibrium
         } else if depth_drift > DRIFT_RELATIVE {
             EndState::Drift
@@ -311,7 +356,9 @@ fn run_one(
             final_error_px,
             time_to_1px_s,
             end_state: end_state.as_str(),
+            goal_eigen_real_min,
             eigen_real_min,
+            error_change,
             screw_norm,
             depth_drift,
             depth_inconsistency: if errs.is_empty() { f64::NAN } else { depth_inconsistency },
