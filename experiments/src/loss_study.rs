@@ -475,3 +475,50 @@ pub fn runs_csv(rows: &[RunRow]) -> Result<Vec<u8>, ExperimentError> {
     }
     w.into_inner().map_err(|e| ExperimentError::Usage(format!("loss study CSV: {e}")))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vsloss_core::record::RunRecorder;
+
+    /// The noise of sample `k` depends only on the seed, the run and `k`: the first 20 s of
+    /// a 40 s run are the 20 s run, bit for bit, so one run judges both horizons.
+    #[test]
+    fn the_first_twenty_seconds_of_a_long_run_are_the_short_run() {
+        let registry = Registry::builtin();
+        let setting = &settings()[1];
+        let long = spec_for(setting, 11).unwrap().with_run(3);
+        let mut short_spec = long.clone().into_inner();
+        short_spec.scenario.duration = 20.0;
+        let short = short_spec.check().unwrap();
+        let checked = registry.check(setting.estimator, setting.params.clone()).unwrap();
+        let record = |spec: &CheckedRunSpec| {
+            let mut est = checked.build(&spec.estimator_context().unwrap()).unwrap();
+            let mut rec = RunRecorder::default();
+            simulate(spec, est.as_mut(), &mut [(&mut rec, ObserverMode::Always)]).unwrap();
+            rec.rows
+        };
+        let (a, b) = (record(&long), record(&short));
+        assert_eq!(b.len(), 401 * 4);
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(format!("{x:?}"), format!("{y:?}"), "sample {}", x.sample);
+        }
+    }
+
+    /// Kalman (the estimator the comparison finds consistent) succeeds; the classification
+    /// gives one row per run and horizon and the fractions add up.
+    #[test]
+    fn classification_rows_and_fractions_add_up() {
+        let registry = Registry::builtin();
+        let all = settings();
+        let kalman = all.iter().find(|s| s.name == "kalman").unwrap();
+        let rows = run_setting(&registry, kalman, 20100503, 4).unwrap();
+        assert_eq!(rows.len(), 8);
+        assert!(rows.iter().all(|r| r.end_state == "success" && r.final_error_px < SUCCESS_PX), "{rows:?}");
+        let f = fractions(&rows);
+        assert_eq!(f.len(), 2);
+        assert!(f.iter().all(|f| f.runs == 4 && f.counts.iter().sum::<usize>() == 4));
+        let md = fractions_markdown(&f, &all);
+        assert!(md.contains("| kalman, estimated depth in L | 20 s | 100 % |"), "{md}");
+    }
+}
