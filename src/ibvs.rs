@@ -1,7 +1,7 @@
 //! Image-based visual servoing (section II.B, eq. 3).
 //!
 //! `v = -lambda * pinv(L) * (s - s*)` with `s` in normalised coordinates `x = X / f`
-//! and the point interaction matrix
+//! and the point interaction matrix of [`PointFeature::interaction`]
 //! `L = [[-1/Z, 0, x/Z, x y, -(1 + x^2), y], [0, -1/Z, y/Z, 1 + y^2, -x y, -x]]`.
 //! The screw `(V, Omega)` is expressed in the camera frame `F_C`, m/s and rad/s.
 //!
@@ -13,6 +13,8 @@
 
 use nalgebra::{DMatrix, DVector, SMatrix, Vector6};
 use serde::{Deserialize, Serialize};
+
+use crate::feature::PointFeature;
 
 /// Below this reciprocal condition estimate the normal equations are not trusted.
 pub const NORMAL_EQUATIONS_RCOND: f64 = 1e-10;
@@ -34,13 +36,6 @@ pub enum DepthInL {
     Desired,
     /// `L = (L(s, Z) + L(s*, Z*)) / 2` with `Z` as in `Estimated`.
     Mean,
-}
-
-/// The two rows of the interaction matrix of one point (normalised `x`, `y`; depth `z`).
-#[inline]
-pub fn interaction_rows(x: f64, y: f64, z: f64) -> [[f64; 6]; 2] {
-    let iz = 1.0 / z;
-    [[-iz, 0.0, x * iz, x * y, -(1.0 + x * x), y], [0.0, -iz, y * iz, 1.0 + y * y, -x * y, -x]]
 }
 
 /// One point as the controller sees it.
@@ -149,11 +144,11 @@ impl IbvsLaw {
     }
 
     fn rows(&self, p: &ControlPoint) -> [[f64; 6]; 2] {
-        let cur = interaction_rows(p.s[0], p.s[1], p.z);
+        let cur = PointFeature::new(p.s[0], p.s[1]).interaction(p.z);
         if !self.mean_interaction {
             return cur;
         }
-        let des = interaction_rows(p.s_star[0], p.s_star[1], p.z_star);
+        let des = PointFeature::new(p.s_star[0], p.s_star[1]).interaction(p.z_star);
         let mut out = [[0.0; 6]; 2];
         for r in 0..2 {
             for c in 0..6 {

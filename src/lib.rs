@@ -6,7 +6,9 @@
 //!
 //! - [`pose`]: the state `chi`, eq. 5, eq. 6, the exact SE(3) plant and eq. 2.
 //! - [`camera`]: the pinhole camera (eq. 4).
-//! - [`ibvs`]: the control law (eq. 3) and the interaction matrix.
+//! - [`feature`]: the image point feature, its interaction matrix and inverse-depth
+//!   dynamics (ViSP's `vpFeaturePoint`).
+//! - [`ibvs`]: the control law (eq. 3).
 //! - [`predictor`]: the feature and depth predictor (eqs. 7-10, eq. 7 corrected).
 //! - [`sensors`], [`loss`]: seeded noise, outliers, odometry and calibration errors;
 //!   loss schedules.
@@ -24,6 +26,7 @@
 pub mod camera;
 pub mod error;
 pub mod estimator;
+pub mod feature;
 pub mod ibvs;
 pub mod loss;
 pub mod pose;

@@ -3,7 +3,7 @@
 
 use nalgebra::{Vector3, Vector6};
 use vsloss_core::estimator::{DepthEstimate, DepthEstimator, NoEstimate, Observation};
-use vsloss_core::ibvs::interaction_rows;
+use vsloss_core::feature::PointFeature;
 use vsloss_core::predictor::{predict_feature, FeatureDepth};
 use vsloss_core::record::RunRecorder;
 use vsloss_core::{simulate, DepthInL, LossSchedule, ObserverMode, RunSpec, RunStatus, Scenario, SensorConfig};
@@ -124,7 +124,7 @@ fn interaction_matrix_matches_finite_differences() {
     let screw = Vector6::new(0.2, -0.1, 0.3, 0.15, -0.25, 0.1);
     let x = p.x / p.z;
     let y = p.y / p.z;
-    let rows = interaction_rows(x, y, p.z);
+    let rows = PointFeature::new(x, y).interaction(p.z);
     let h = 1e-6;
     let pose = vsloss_core::CameraToWorld::identity();
     // The point is fixed in the world; the camera moves with the screw.

@@ -67,3 +67,54 @@ fn loss_reconstruction_matches_truth_noise_free() {
         assert!((r.held_depth.unwrap() - r.true_depth).abs() < 1e-8);
     }
 }
+
+/// Mean normalised estimation error squared `e^2 / var` of the valid estimates.
+#[derive(Default)]
+struct Nees {
+    sum: f64,
+    count: u64,
+}
+
+impl vsloss_core::Observer for Nees {
+    fn observe(&mut self, view: &vsloss_core::SampleView<'_>) {
+        for p in view.points {
+            if let (Some(z), Some(v)) = (p.estimate.depth(), p.estimate.variance()) {
+                if v > 0.0 {
+                    let e = z - p.true_depth;
+                    self.sum += e * e / v;
+                    self.count += 1;
+                }
+            }
+        }
+    }
+}
+
+/// The variance convention (first-order variance of `z` under the nominal pixel noise,
+/// odometry exact): over Monte-Carlo runs with 1 px noise and exact odometry, on the
+/// canonical trajectory (true depth in `L`), each variance-giving estimator's mean NEES
+/// lies in the interval its documentation states (1 for a consistent variance).
+#[test]
+fn variances_are_consistent_by_nees() {
+    // Measured (12 runs, seed 21): exact-ls 1.28, kalman 0.33, argmin-ls 1.05, robust-huber 1.56.
+    let intervals = [("exact-ls", 1.0, 1.6), ("kalman", 0.2, 0.5), ("argmin-ls", 0.8, 1.3), ("robust-huber", 1.2, 2.0)];
+    for (name, lo, hi) in intervals {
+        let mut nees = Nees::default();
+        for run in 0..12 {
+            let spec = RunSpec {
+                sensors: SensorConfig { pixel_sigma: 1.0, ..SensorConfig::default() },
+                seed: 21,
+                run,
+                ..spec(LossSchedule::none())
+            }
+            .check()
+            .unwrap();
+            let ctx = spec.estimator_context().unwrap();
+            let mut est = Registry::builtin().build(name, vsloss_estimators::registry::defaults(), &ctx).unwrap();
+            simulate(&spec, est.as_mut(), &mut [(&mut nees, ObserverMode::Always)]).unwrap();
+        }
+        let mean = nees.sum / nees.count as f64;
+        println!("{name}: mean NEES {mean:.3} over {} estimates", nees.count);
+        assert!(nees.count > 5_000, "{name}: only {} estimates with a variance", nees.count);
+        assert!((lo..=hi).contains(&mean), "{name}: mean NEES {mean} outside [{lo}, {hi}]");
+    }
+}

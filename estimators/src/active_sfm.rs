@@ -128,6 +128,8 @@ use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
 };
 
+use vsloss_core::feature::PointFeature;
+
 use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
@@ -231,15 +233,11 @@ pub struct ActiveSfm {
     stats: EstimatorStats,
 }
 
-/// `Lv(s) v` and `Lw(s) w`.
+/// `Lv(s) v` and `Lw(s) w` ([`PointFeature`]).
 #[inline]
 fn image_motion(s: &Vector2<f64>, screw: &Vector6<f64>) -> (Vector2<f64>, Vector2<f64>) {
-    let (x, y) = (s.x, s.y);
-    let (vx, vy, vz, wx, wy, wz) = (screw[0], screw[1], screw[2], screw[3], screw[4], screw[5]);
-    (
-        Vector2::new(-vx + x * vz, -vy + y * vz),
-        Vector2::new(x * y * wx - (1.0 + x * x) * wy + y * wz, (1.0 + y * y) * wx - x * y * wy - x * wz),
-    )
+    let s = PointFeature::new(s.x, s.y);
+    (s.translational_flow(screw), s.rotational_flow(screw))
 }
 
 impl ActiveSfm {
@@ -274,7 +272,7 @@ impl ActiveSfm {
         let chi = state.z;
         let at = s.unwrap_or(&s_hat);
         let (omega, rot) = image_motion(at, screw);
-        let drift = chi * chi * screw[2] + chi * (at.y * screw[3] - at.x * screw[4]);
+        let drift = PointFeature::new(at.x, at.y).inverse_depth_rate(chi, screw);
         let mut ds = omega * chi + rot;
         let mut dchi = drift;
         if let Some(s) = s {

@@ -188,9 +188,8 @@ pub fn validate_window(estimator: &str, n_pc: usize) -> Result<(), EstimatorErro
 }
 
 /// The reference depth per point for the noise-aware degeneracy test: the desired depths
-/// of the context (1 m where the context has none).
+/// of the context, which [`crate::validate_context`] has checked (one finite positive
+/// depth per point) before any registered estimator is built.
 pub fn reference_depths(ctx: &vsloss_core::EstimatorContext) -> Vec<f64> {
-    (0..ctx.n_points)
-        .map(|i| ctx.desired_depths.get(i).copied().filter(|z| z.is_finite() && *z > 0.0).unwrap_or(1.0))
-        .collect()
+    ctx.desired_depths.clone()
 }

@@ -95,6 +95,8 @@ use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
 };
 
+use vsloss_core::feature::PointFeature;
+
 use crate::affine::DegeneracyRule;
 use crate::{Checked, EstimatorError, EstimatorParams};
 
@@ -211,11 +213,9 @@ pub fn flow_inverse_depth(
         EvaluateAt::Current => now,
         EvaluateAt::Midpoint => (now + prev) * 0.5,
     };
-    let (x, y) = (s.x, s.y);
-    let (vx, vy, vz, wx, wy, wz) = (screw[0], screw[1], screw[2], screw[3], screw[4], screw[5]);
-    let a = Vector2::new(-vx + x * vz, -vy + y * vz);
-    let lw = Vector2::new(x * y * wx - (1.0 + x * x) * wy + y * wz, (1.0 + y * y) * wx - x * y * wy - x * wz);
-    let b = (now - prev) / te - lw;
+    let feature = PointFeature::new(s.x, s.y);
+    let a = feature.translational_flow(screw);
+    let b = (now - prev) / te - feature.rotational_flow(screw);
     let aa = a.norm_squared();
     let eta = a.dot(&b) / aa;
     let eta = match evaluate_at {
@@ -224,10 +224,9 @@ pub fn flow_inverse_depth(
         // midpoint step of T_e / 2, with the feature at k.
         EvaluateAt::Midpoint => {
             let h = 0.5 * te;
-            let rate = |c: f64, x: f64, y: f64| c * c * vz + c * (y * wx - x * wy);
-            let half = eta + 0.5 * h * rate(eta, x, y);
+            let half = eta + 0.5 * h * feature.inverse_depth_rate(eta, screw);
             let q = (s + now) * 0.5;
-            eta + h * rate(half, q.x, q.y)
+            eta + h * PointFeature::new(q.x, q.y).inverse_depth_rate(half, screw)
         }
     };
     (eta, aa.sqrt())

@@ -8,7 +8,10 @@
 //! `alpha1_j`. A variance follows from the nominal pixel noise:
 //! `var(u) = sigma^2 / E^2` with the window's effective excitation `E` (see
 //! [`Excitation::effective`]), propagated to `var(z) = z^4 var(u)` (first order);
-//! noise-free the variance is 0. It ignores odometry error.
+//! noise-free the variance is 0. It ignores odometry error and the noise of the past
+//! features inside `a` and `b`, so it is slightly optimistic: the mean NEES over 12
+//! canonical runs with 1 px noise and exact odometry is 1.28, and the test
+//! `variances_are_consistent_by_nees` holds it in `[1.0, 1.6]`.
 //!
 //! **Reference.** Criterion (19) and eqs. 14-18 of Durand Petiteville et al.; the closed
 //! form is MATH.md finding 3.

@@ -31,7 +31,11 @@
 //! **Frames and units.** Features in pixels centred on the principal point, converted to
 //! normalised coordinates with the believed focal length; the relative pose comes from
 //! the odometry poses (eq. 6) and is expressed in `F_C(k-1)`; `rho` in 1/m. The output is
-//! the camera-frame `z` of the point at sample `k`, m, and its variance, m^2.
+//! the camera-frame `z` of the point at sample `k`, m, and its variance, m^2: the
+//! filter's posterior variance of `rho` propagated to `z` (first order). With its
+//! process-noise floors and the pixel-noise floor it is conservative: the mean NEES over
+//! 12 canonical runs with 1 px noise and exact odometry is 0.33, and the test
+//! `variances_are_consistent_by_nees` holds it in `[0.2, 0.5]`.
 //!
 //! **Failure modes.** A point never measured: [`NoEstimate::NotMeasured`]. Fewer than
 //! `warmup` updates since (re-)initialisation: [`NoEstimate::TooFewFrames`]. A posterior
@@ -78,6 +82,7 @@ use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
 };
+use vsloss_core::feature::PointFeature;
 use vsloss_core::pose::{CameraToWorld, RelativePose};
 
 use crate::{Checked, EstimatorError, EstimatorParams};
@@ -242,12 +247,10 @@ fn predict_state(state: &Vector3<f64>, rel: &RelativePose) -> Option<(Vector3<f6
 /// screw.
 #[inline]
 fn screw_sensitivity(state: &Vector3<f64>, te: f64) -> [[f64; 6]; 3] {
-    let (x, y, r) = (state.x, state.y, state.z);
-    [
-        [-r * te, 0.0, x * r * te, x * y * te, -(1.0 + x * x) * te, y * te],
-        [0.0, -r * te, y * r * te, (1.0 + y * y) * te, -x * y * te, -x * te],
-        [0.0, 0.0, r * r * te, y * r * te, -x * r * te, 0.0],
-    ]
+    let s = PointFeature::new(state.x, state.y);
+    let [lx, ly] = s.interaction_inverse(state.z);
+    let lrho = s.inverse_depth_row(state.z);
+    [lx, ly, lrho].map(|row| row.map(|c| c * te))
 }
 
 impl PointFilter {
@@ -485,23 +488,14 @@ mod tests {
             desired_depths: vec![1.5; 4],
         };
         let mut est = Kalman::new(KalmanConfig { max_relative_std: 0.0, ..Default::default() }, &ctx).unwrap();
-        let mut out = vec![DepthEstimate::Missing(NoEstimate::NotMeasured); 4];
         let mut variances: Vec<Vec<f64>> = vec![Vec::new(); 4];
-        for s in &track {
-            let obs = Observation {
-                sample: s.sample,
-                time: s.sample as f64 * 0.05,
-                features: &s.features,
-                odometry: &s.pose,
-                screw: &s.screw,
-            };
-            est.update(&obs, &mut out);
-            for (v, e) in variances.iter_mut().zip(&out) {
+        crate::test_support::feed_each(&mut est, &track, |out| {
+            for (v, e) in variances.iter_mut().zip(out) {
                 if let Some(var) = e.variance() {
                     v.push(var);
                 }
             }
-        }
+        });
         for (i, v) in variances.iter().enumerate() {
             assert_eq!(v.len(), 40 - 1, "point {i}: valid from the first update on");
             assert!(v.iter().all(|x| x.is_finite() && *x > 0.0), "point {i}: {v:?}");

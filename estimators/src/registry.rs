@@ -141,9 +141,12 @@ fn parse_checked<P: EstimatorParams>(
         let reason = e.inner().to_string();
         let mut key: Vec<String> =
             e.path().iter().filter(|s| !matches!(s, serde_path_to_error::Segment::Unknown)).map(segment).collect();
-        // An unknown key fails before it enters the path: name it from the message.
+        // Some deserializers fail on an unknown key before it enters the path: name it
+        // from the message.
         if let Some(field) = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
-            key.push(field.to_string());
+            if key.last().map(String::as_str) != Some(field) {
+                key.push(field.to_string());
+            }
         }
         EstimatorError::Config { estimator: P::NAME.to_string(), key: join(&key), reason }
     })?;

@@ -1,7 +1,7 @@
 //! Shared test fixtures: a disturbed synthetic track and a driver that compares an
 //! estimator's fast path with a reference computed over `FrameWindow::relative`.
 
-use vsloss_core::estimator::{DepthEstimate, DepthEstimator, Observation};
+use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorContext, Observation};
 use vsloss_core::record::RunRecorder;
 use vsloss_core::synthetic::SyntheticSample;
 use vsloss_core::window::{FrameWindow, RelativeFrame};
@@ -79,4 +79,43 @@ pub(crate) fn compare_with_reference(
         reference.push(k, &s.pose, &features);
     }
     compared
+}
+
+/// The context of the 4-point demo track: `T_e = 0.05` s, noise-free, 1 m priors.
+pub(crate) fn demo_context(focal: f64) -> EstimatorContext {
+    EstimatorContext {
+        n_points: 4,
+        sampling_period: 0.05,
+        focal,
+        pixel_sigma: 0.0,
+        odometry_sigma: 0.0,
+        desired_depths: vec![1.0; 4],
+    }
+}
+
+/// Feeds every sample of `track` to `est`, calling `each` with the estimates of each
+/// sample; returns those of the last one.
+pub(crate) fn feed_each(
+    est: &mut dyn DepthEstimator,
+    track: &[SyntheticSample],
+    mut each: impl FnMut(&[DepthEstimate]),
+) -> Vec<DepthEstimate> {
+    let mut out = vec![DepthEstimate::valid(1.0); track.first().map_or(0, |s| s.features.len())];
+    for s in track {
+        let obs = Observation {
+            sample: s.sample,
+            time: s.sample as f64 * 0.05,
+            features: &s.features,
+            odometry: &s.pose,
+            screw: &s.screw,
+        };
+        est.update(&obs, &mut out);
+        each(&out);
+    }
+    out
+}
+
+/// [`feed_each`] without a per-sample check.
+pub(crate) fn feed(est: &mut dyn DepthEstimator, track: &[SyntheticSample]) -> Vec<DepthEstimate> {
+    feed_each(est, track, |_| {})
 }

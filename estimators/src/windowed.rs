@@ -213,3 +213,29 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paper_eq24::{PaperEq24, PaperEq24Config};
+    use crate::test_support::{demo_context, feed};
+
+    /// A rule that rejects every depth (range below the scene) still exposes each point's
+    /// candidate, the exact depth on noise-free data, and counts the rejections by reason.
+    #[test]
+    fn rejected_candidates_are_exposed_and_counted() {
+        let (camera, track) = vsloss_core::synthetic::demo_track(12);
+        let ctx = demo_context(camera.focal);
+        let degeneracy = DegeneracyRule { min_depth: 1e-3, max_depth: 2e-3, ..DegeneracyRule::default() };
+        let mut est = PaperEq24::new(PaperEq24Config { n_pc: 10, degeneracy }, &ctx).unwrap();
+        let out = feed(&mut est, &track);
+        let last = track.last().unwrap();
+        assert!(out.iter().all(|e| *e == DepthEstimate::Missing(NoEstimate::Rejected)));
+        for (candidate, z) in est.last_candidate().iter().zip(&last.depths) {
+            assert!((candidate.unwrap() - z).abs() < 1e-9, "{candidate:?} vs {z}");
+        }
+        let stats = est.stats();
+        // Samples 10 and 11 have full windows: 2 solves per point.
+        assert_eq!((stats.attempts, stats.rejected_other, stats.rejected_degenerate), (8, 8, 0));
+    }
+}

@@ -661,3 +661,89 @@ pub fn record_run(case: &Case, run: u64) -> Result<RunRecorder, ExperimentError>
         .map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
     Ok(rec)
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use serde::Deserialize;
+    use vsloss_core::{DepthEstimate, DepthEstimator, EstimatorContext, NoEstimate, Observation};
+    use vsloss_estimators::{Checked, EstimatorError, EstimatorParams, Registry};
+
+    use super::{record_cases, RunOptions};
+    use crate::pipeline::{self, Destinations, PipelineOptions};
+
+    static BUILDS: AtomicUsize = AtomicUsize::new(0);
+
+    /// An estimator from outside the estimators crate that counts how often it is built.
+    #[derive(Debug, Clone, Default, Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    struct CountingParams {
+        depth: f64,
+    }
+
+    struct Counting(f64);
+
+    impl DepthEstimator for Counting {
+        fn name(&self) -> &str {
+            "counting"
+        }
+        fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
+            for (slot, f) in out.iter_mut().zip(obs.features) {
+                *slot = match f {
+                    Some(_) => DepthEstimate::valid(self.0),
+                    None => DepthEstimate::Missing(NoEstimate::NotMeasured),
+                };
+            }
+        }
+    }
+
+    impl EstimatorParams for CountingParams {
+        const NAME: &'static str = "counting";
+        const SUMMARY: &'static str = "a constant depth, counting its builds (test)";
+        type Estimator = Counting;
+        fn validate(&self) -> Result<(), EstimatorError> {
+            if self.depth > 0.0 {
+                Ok(())
+            } else {
+                Err(EstimatorError::invalid(Self::NAME, "depth", format!("must be > 0 m, got {}", self.depth)))
+            }
+        }
+        fn build(params: &Checked<Self>, _: &EstimatorContext) -> Result<Counting, EstimatorError> {
+            BUILDS.fetch_add(1, Ordering::SeqCst);
+            Ok(Counting(params.depth))
+        }
+    }
+
+    /// An estimator registered through the public API runs in an experiment, and a case
+    /// whose figure needs run 0's records is simulated once per run: one build at load
+    /// (the context check) plus one per Monte-Carlo run, none for the records.
+    #[test]
+    fn a_recorded_case_is_simulated_once() {
+        let mut registry = Registry::builtin();
+        registry.register::<CountingParams>();
+        let text = "name = \"once\"\nruns = 3\n[base.scenario]\nduration = 0.5\n[base.estimator]\nname = \"counting\"\n\
+                    depth = 1.5\n[[case]]\nname = \"c\"\n[[figure]]\nkind = \"depth_time\"\nfile = \"d.svg\"\ncase = \"c\"\n";
+        let exp = crate::config::parse(std::path::Path::new("once.toml"), text, &registry).unwrap();
+        assert_eq!(record_cases(&exp), vec![0]);
+        let dir = std::env::temp_dir().join(format!("vsloss-engine-once-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let before = BUILDS.load(Ordering::SeqCst);
+        let out = pipeline::run(
+            &exp,
+            &Destinations { out_dir: dir.clone(), figures_dir: dir.clone() },
+            PipelineOptions { run: RunOptions { quiet: true }, force: false },
+        )
+        .unwrap();
+        assert_eq!(BUILDS.load(Ordering::SeqCst) - before, 3);
+        assert_eq!(out.reports[0].summary.runs, 3);
+        let (case, rec) = &out.records[0];
+        assert_eq!(*case, 0);
+        assert_eq!(rec.rows.len(), exp.cases[0].spec.scenario.n_samples() * 4);
+        assert!(rec.rows.iter().all(|r| r.estimate.depth().is_none_or(|z| z == 1.5)));
+        let text = text.replace("depth = 1.5", "depth = -1.0");
+        let err = crate::config::parse(std::path::Path::new("once.toml"), &text, &registry).unwrap_err();
+        assert_eq!((err.key.as_str(), err.location), ("base.estimator.depth", Some((7, 9))), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
