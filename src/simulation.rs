@@ -211,7 +211,7 @@ impl ObserverMode {
 
     fn samples(&self, k: usize) -> bool {
         match self {
-            ObserverMode::Every(n) => *n > 0 && k % n == 0,
+            ObserverMode::Every(n) => *n > 0 && k.is_multiple_of(*n),
             ObserverMode::Always | ObserverMode::OnlyRun(_) => true,
         }
     }

@@ -260,7 +260,7 @@ impl EstimatorParams for crate::argmin_ls::ArgminLsConfig {
         crate::argmin_ls::ArgminLsConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::argmin_ls::ArgminLs::new(params.params().clone(), ctx)
+        crate::argmin_ls::ArgminLs::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
@@ -275,7 +275,7 @@ impl EstimatorParams for crate::robust_huber::RobustHuberConfig {
         crate::robust_huber::RobustHuberConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::robust_huber::RobustHuber::new(params.params().clone(), ctx)
+        crate::robust_huber::RobustHuber::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
@@ -290,7 +290,7 @@ impl EstimatorParams for crate::focal_refinement::FocalRefinementConfig {
         crate::focal_refinement::FocalRefinementConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::focal_refinement::FocalRefinement::new(params.params().clone(), ctx)
+        crate::focal_refinement::FocalRefinement::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
