@@ -141,9 +141,12 @@ fn parse_checked<P: EstimatorParams>(
         let reason = e.inner().to_string();
         let mut key: Vec<String> =
             e.path().iter().filter(|s| !matches!(s, serde_path_to_error::Segment::Unknown)).map(segment).collect();
-        // An unknown key fails before it enters the path: name it from the message.
+        // Some deserializers fail on an unknown key before it enters the path: name it
+        // from the message.
         if let Some(field) = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
-            key.push(field.to_string());
+            if key.last().map(String::as_str) != Some(field) {
+                key.push(field.to_string());
+            }
         }
         EstimatorError::Config { estimator: P::NAME.to_string(), key: join(&key), reason }
     })?;
@@ -259,7 +262,7 @@ impl EstimatorParams for crate::argmin_ls::ArgminLsConfig {
         crate::argmin_ls::ArgminLsConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::argmin_ls::ArgminLs::new(params.params().clone(), ctx)
+        crate::argmin_ls::ArgminLs::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
@@ -274,7 +277,7 @@ impl EstimatorParams for crate::robust_huber::RobustHuberConfig {
         crate::robust_huber::RobustHuberConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::robust_huber::RobustHuber::new(params.params().clone(), ctx)
+        crate::robust_huber::RobustHuber::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
@@ -289,7 +292,7 @@ impl EstimatorParams for crate::focal_refinement::FocalRefinementConfig {
         crate::focal_refinement::FocalRefinementConfig::validate(self)
     }
     fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::focal_refinement::FocalRefinement::new(params.params().clone(), ctx)
+        crate::focal_refinement::FocalRefinement::new(params.clone().into_inner(), ctx)
     }
     fn window_size(&self) -> Option<usize> {
         Some(self.n_pc)
