@@ -19,7 +19,8 @@
 
 use nalgebra::{DMatrix, Matrix6};
 
-use crate::ibvs::{interaction_rows, DepthInL};
+use crate::feature::PointFeature;
+use crate::ibvs::DepthInL;
 use crate::scenario::Goal;
 use crate::simulation::{Observer, SampleView};
 
@@ -86,8 +87,8 @@ fn stacked(points: &[DiagnosticPoint], row: impl Fn(&DiagnosticPoint) -> [[f64; 
 pub fn controller_interaction(points: &[DiagnosticPoint], mode: DepthInL) -> DMatrix<f64> {
     match mode {
         DepthInL::Mean => stacked(points, |p| {
-            let a = interaction_rows(p.s[0], p.s[1], p.z_used);
-            let b = interaction_rows(p.s_star[0], p.s_star[1], p.z_star);
+            let a = PointFeature::new(p.s[0], p.s[1]).interaction(p.z_used);
+            let b = PointFeature::new(p.s_star[0], p.s_star[1]).interaction(p.z_star);
             let mut out = [[0.0; 6]; 2];
             for r in 0..2 {
                 for c in 0..6 {
@@ -96,8 +97,8 @@ pub fn controller_interaction(points: &[DiagnosticPoint], mode: DepthInL) -> DMa
             }
             out
         }),
-        DepthInL::Desired => stacked(points, |p| interaction_rows(p.s[0], p.s[1], p.z_star)),
-        DepthInL::True | DepthInL::Estimated => stacked(points, |p| interaction_rows(p.s[0], p.s[1], p.z_used)),
+        DepthInL::Desired => stacked(points, |p| PointFeature::new(p.s[0], p.s[1]).interaction(p.z_star)),
+        DepthInL::True | DepthInL::Estimated => stacked(points, |p| PointFeature::new(p.s[0], p.s[1]).interaction(p.z_used)),
     }
 }
 
@@ -124,7 +125,7 @@ pub fn servo_diagnostics(points: &[DiagnosticPoint], mode: DepthInL) -> Option<S
         return None;
     }
     let l_hat = controller_interaction(points, mode);
-    let l_true = stacked(points, |p| interaction_rows(p.s_true[0], p.s_true[1], p.z_true));
+    let l_true = stacked(points, |p| PointFeature::new(p.s_true[0], p.s_true[1]).interaction(p.z_true));
     if !(l_hat.iter().all(|v| v.is_finite()) && l_true.iter().all(|v| v.is_finite())) {
         return None;
     }
