@@ -142,8 +142,12 @@ impl WindowSolve for LinearLs {
     ) -> Result<Candidate, NoEstimate> {
         let f = self.focal;
         let n = frames.len();
-        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
-        let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
+        // Slices cut to `n` up front (no `array::map`, which is not always inlined into
+        // the AVX2 caller) so the loop below has no bounds checks and vectorises.
+        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation;
+        let (h00, h01, h02, h10, h11, h12) = (&h00[..n], &h01[..n], &h02[..n], &h10[..n], &h11[..n], &h12[..n]);
+        let (h20, h21, h22) = (&h20[..n], &h21[..n], &h22[..n]);
+        let (t0, t1, t2) = (&frames.t[0][..n], &frames.t[1][..n], &frames.t[2][..n]);
         let (x, y) = (&frames.x[..n], &frames.y[..n]);
         let (b2s, rest) = self.scratch[..4 * n].split_at_mut(n);
         let (bxs, rest) = rest.split_at_mut(n);
