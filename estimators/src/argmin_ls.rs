@@ -1,34 +1,38 @@
-//! `argmin-ls`: iterative least squares with argmin's Gauss-Newton method, on criterion
-//! (19) or on the multi-view reprojection error.
+//! `argmin-ls`: iterative least squares with the shared Levenberg-Marquardt loop, on
+//! criterion (19) or on the multi-view reprojection error.
 //!
 //! **Method.** For each point with a full window of `n_pc` past measured frames, one
-//! Gauss-Newton solve ([`argmin::solver::gaussnewton::GaussNewton`], full steps) per sample,
-//! selected by `criterion`:
+//! bounded, robust Levenberg-Marquardt solve ([`crate::lsq::lm`], which is also an argmin
+//! `Solver`) per sample, selected by `criterion`:
 //! - `"eq19"`: criterion (19) itself. The residuals are `a_X + b_X u - X~` and
-//!   `a_Y + b_Y u - Y~` per past frame (eqs. 17-18 written affine in `u = 1/z`, MATH.md
-//!   finding 3), the unknown is the inverse depth `u`, started from the point's previous
-//!   estimate or, cold, from the desired depth `Z*`. Being linear in `u`, it converges in
-//!   one step to the `exact-ls` minimiser; a second step confirms it. This criterion exists
-//!   to check the iterative machinery against the closed form.
+//!   `a_Y + b_Y u - Y~` per past frame (eqs. 17-18 written affine in `u = 1/z`, see
+//!   [`crate::affine`]), the unknown is the inverse depth `u`, started from the point's
+//!   previous estimate or, cold, from the desired depth `Z*`. Being linear in `u`, it
+//!   converges in one Gauss-Newton step to the `exact-ls` minimiser; a second step
+//!   confirms it. This criterion exists to check the iterative machinery against the
+//!   closed form.
 //! - `"reprojection"`: multi-view reprojection. The unknown is the point's 3D position in
 //!   the current camera frame `F_C(t)`, in inverse-depth form `p = (m_x, m_y, 1) / rho`
-//!   (smooth through small parallax and through `rho = 0`). The residuals are the pixel
-//!   reprojection errors in the current image, `f m - (X~, Y~)`, and in each past image,
-//!   `proj(R_j (p - T_j)) - (X_j, Y_j)` with `R_j`, `T_j` of `H_C(tj)/C(t)` from odometry.
-//!   Under i.i.d. Gaussian pixel noise this is the maximum-likelihood estimate; unlike (19)
-//!   it does not take the past features as exact. It is warm-started from the `exact-ls`
-//!   solution and the current measured feature. The output is `z = 1/rho`.
+//!   (smooth through small parallax and through `rho = 0`), bounded by `rho >= 0`. The
+//!   residuals are the pixel reprojection errors in the current image, `f m - (X~, Y~)`,
+//!   and in each past image, `proj(R_j (p - T_j)) - (X_j, Y_j)` with `R_j`, `T_j` of
+//!   `H_C(tj)/C(t)` from odometry. Under i.i.d. Gaussian pixel noise this is the
+//!   maximum-likelihood estimate; unlike (19) it does not take the past features as exact.
+//!   It is warm-started from the point's previous solution (else the `exact-ls` solution)
+//!   and the current measured feature.
 //!
-//! A solve counts as converged when argmin's stopping rule fires (the residual norm changes
-//! by less than `cost_tolerance` px between iterations); the estimate is then argmin's best
-//! iterate. A variance is given from the Gauss-Newton normal matrix with the nominal pixel
+//! The first trial is a Gauss-Newton step (`initial_damping = 0`); damping grows only after
+//! a rejected step. `kernel` selects least squares (default), Huber or Cauchy on each image
+//! residual's norm. A solve counts as converged when a step's relative size is at most
+//! `step_tolerance` or an accepted step lowers the residual norm by less than
+//! `cost_tolerance` px. A variance is given from the normal matrix with the nominal pixel
 //! noise: `var(u) = 2 sigma^2 / sum b^2` for eq19 (as `exact-ls`), `sigma^2 [(J^T J)^-1]_rho`
 //! for reprojection, and `var(z) = z^4 var(u)` (first order).
 //!
 //! **Reference.** Criterion (19) and eqs. 14-18 of Durand Petiteville et al., section III.B;
-//! the affine form is MATH.md finding 3, `H^ij` and `T` as in finding 2. The reprojection
+//! the affine form of [`crate::affine`], `H^ij` and `T` of eq. 6. The reprojection
 //! criterion is standard multi-view triangulation (Hartley and Zisserman, *Multiple View
-//! Geometry*, 2nd ed., section 12.1 and appendix A6 on Gauss-Newton).
+//! Geometry*, 2nd ed., section 12.1 and appendix A6 on Levenberg-Marquardt).
 //!
 //! **Frames and units.** Features in pixels centred on the principal point; `H_C(tj)/C(t)`
 //! from the odometry poses (eq. 6), `T = -R^T t` in metres (the `t_j` camera centre in
@@ -41,12 +45,11 @@
 //! desired depth `Z*`, [`DegeneracyRule::judge_at`]) depends on the window only, so it is
 //! applied before solving: [`NoEstimate::DegenerateMotion`], counted in
 //! `rejected_degenerate`; its depth range is applied to the solution:
-//! [`NoEstimate::Rejected`]. A solve that errors (singular normal matrix, a past camera
-//! with the point on its image plane), stops at `max_iters` without meeting its tolerance
-//! (counted in `solver_max_iterations`) or ends non-finite gives
-//! [`NoEstimate::SolverFailure`]; these and range rejections are counted in
-//! `rejected_other`. Plain Gauss-Newton has no damping: it relies on the warm start and on
-//! degenerate windows being rejected before the solve.
+//! [`NoEstimate::Rejected`]. A solve that fails (normal matrix not positive definite, the
+//! point on a past camera's image plane at the start), stalls, stops at `max_iters`
+//! without meeting its tolerance (counted in `solver_max_iterations`) or ends non-finite
+//! gives [`NoEstimate::SolverFailure`]; these and range rejections are counted in
+//! `rejected_other`.
 //!
 //! ```
 //! use vsloss_core::{DepthEstimate, DepthEstimator, EstimatorContext, Observation};
@@ -75,9 +78,7 @@
 //! }
 //! ```
 
-use argmin::core::{Error as ArgminError, Executor, Jacobian, Operator, State, TerminationReason};
-use argmin::solver::gaussnewton::GaussNewton;
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{SMatrix, SVector, Vector1, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
@@ -85,13 +86,14 @@ use vsloss_core::estimator::{
 use vsloss_core::window::{FrameWindow, RelativeFrame};
 use vsloss_core::Pixel;
 
-use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule};
+use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
+use crate::lsq::lm::{DenseLm, LevenbergMarquardt, LmConfig, ResidualBlocks, RobustKernel, Termination};
 use crate::EstimatorError;
 
 /// The registered name.
 pub const NAME: &str = "argmin-ls";
 
-/// Which criterion the Gauss-Newton solve minimises.
+/// Which criterion the Levenberg-Marquardt solve minimises.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Criterion {
@@ -109,12 +111,18 @@ pub struct ArgminLsConfig {
     pub n_pc: usize,
     /// `"eq19"` or `"reprojection"`.
     pub criterion: Criterion,
-    /// Gauss-Newton iteration limit per solve (>= 1; a solve needs one iteration more
-    /// than its steps, to see the cost settle: eq19 takes 2 from a cold start).
+    /// Trial steps per solve (>= 1; a solve needs one step more than it moves, to see the
+    /// step vanish: eq19 takes 2).
     pub max_iters: u64,
-    /// argmin's stopping rule: the residual norm changes by less than this between two
-    /// iterations, px (> 0).
+    /// Converged when an accepted step lowers the residual norm by less than this, px (> 0).
     pub cost_tolerance: f64,
+    /// Converged when a step's largest relative parameter change is at most this, in (0, 1).
+    pub step_tolerance: f64,
+    /// Initial Marquardt damping (0: the first step is a Gauss-Newton step), in [0, 1e12].
+    pub initial_damping: f64,
+    /// The loss on each image residual's norm: `"squared"` (default), `{ huber = { delta } }`
+    /// or `{ cauchy = { scale } }`, px.
+    pub kernel: RobustKernel,
     /// The degenerate-motion rule.
     pub degeneracy: DegeneracyRule,
 }
@@ -126,6 +134,9 @@ impl Default for ArgminLsConfig {
             criterion: Criterion::Reprojection,
             max_iters: 20,
             cost_tolerance: 1e-9,
+            step_tolerance: 1e-10,
+            initial_damping: 0.0,
+            kernel: RobustKernel::Squared,
             degeneracy: DegeneracyRule::default(),
         }
     }
@@ -135,8 +146,12 @@ impl ArgminLsConfig {
     /// Range checks.
     pub fn validate(&self) -> Result<(), EstimatorError> {
         validate_window(NAME, self.n_pc)?;
-        if self.max_iters == 0 {
-            return Err(EstimatorError::invalid(NAME, "max_iters", "must be >= 1, got 0"));
+        if !(1..=10_000).contains(&self.max_iters) {
+            return Err(EstimatorError::invalid(
+                NAME,
+                "max_iters",
+                format!("must be in [1, 10000], got {}", self.max_iters),
+            ));
         }
         if !(self.cost_tolerance.is_finite() && self.cost_tolerance > 0.0) {
             return Err(EstimatorError::invalid(
@@ -145,11 +160,42 @@ impl ArgminLsConfig {
                 format!("must be a finite number > 0 px, got {}", self.cost_tolerance),
             ));
         }
+        if !(self.step_tolerance > 0.0 && self.step_tolerance < 1.0) {
+            return Err(EstimatorError::invalid(
+                NAME,
+                "step_tolerance",
+                format!("must be in (0, 1), got {}", self.step_tolerance),
+            ));
+        }
+        if !(0.0..=crate::lsq::lm::LAMBDA_MAX).contains(&self.initial_damping) {
+            return Err(EstimatorError::invalid(
+                NAME,
+                "initial_damping",
+                format!("must be in [0, 1e12], got {}", self.initial_damping),
+            ));
+        }
+        if !self.kernel.is_valid() {
+            return Err(EstimatorError::invalid(
+                NAME,
+                "kernel",
+                format!("its threshold must be a finite number > 0 px, got {:?}", self.kernel),
+            ));
+        }
         self.degeneracy.validate(NAME)
+    }
+
+    fn lm(&self) -> LmConfig {
+        LmConfig {
+            max_iters: self.max_iters as usize,
+            step_tolerance: self.step_tolerance,
+            cost_tolerance: 0.0,
+            norm_tolerance: self.cost_tolerance,
+            initial_damping: self.initial_damping,
+        }
     }
 }
 
-/// Running state of the Gauss-Newton estimator.
+/// Running state of the estimator.
 #[derive(Debug, Clone)]
 pub struct ArgminLs {
     config: ArgminLsConfig,
@@ -158,150 +204,127 @@ pub struct ArgminLs {
     window: FrameWindow,
     /// Per point: the depth the degeneracy test is scaled by (`Z*`).
     reference_depths: Vec<f64>,
-    /// Per point: the last valid inverse depth, else `1 / Z*` (eq19's starting point).
-    start_inverse_depth: Vec<f64>,
+    /// Per point: the last valid inverse depth, else `None` (eq19 then starts from
+    /// `1 / Z*`, reprojection from the `exact-ls` solution).
+    start_inverse_depth: Vec<Option<f64>>,
+    /// eq19's residuals `offset + slope u`, per past frame (reused storage).
+    eq19: Vec<(Vector2<f64>, Vector2<f64>)>,
     stats: EstimatorStats,
 }
 
-/// Criterion (19) as residuals affine in `u`: `r = offset + slope u`.
-struct Eq19Residuals {
-    offset: DVector<f64>,
-    slope: DVector<f64>,
-}
+/// Criterion (19) as 2-D residuals affine in `u`, one per past frame: `offset + slope u`.
+struct Eq19Residuals<'a>(&'a [(Vector2<f64>, Vector2<f64>)]);
 
-impl Operator for Eq19Residuals {
-    type Param = DVector<f64>;
-    type Output = DVector<f64>;
-
-    fn apply(&self, p: &DVector<f64>) -> Result<DVector<f64>, ArgminError> {
-        Ok(&self.offset + &self.slope * p[0])
+impl ResidualBlocks<1> for Eq19Residuals<'_> {
+    fn residuals<F: FnMut(Vector2<f64>, &SMatrix<f64, 2, 1>)>(&self, p: &SVector<f64, 1>, mut f: F) -> Option<()> {
+        for (offset, slope) in self.0 {
+            f(offset + slope * p[0], slope);
+        }
+        Some(())
     }
-}
-
-impl Jacobian for Eq19Residuals {
-    type Param = DVector<f64>;
-    type Jacobian = DMatrix<f64>;
-
-    fn jacobian(&self, _p: &DVector<f64>) -> Result<DMatrix<f64>, ArgminError> {
-        Ok(DMatrix::from_column_slice(self.slope.len(), 1, self.slope.as_slice()))
-    }
-}
-
-/// One past image of the reprojection criterion: `R_j`, `T_j` and the measured feature.
-struct PastView {
-    rotation: Matrix3<f64>,
-    t: Vector3<f64>,
-    pixel: Pixel,
 }
 
 /// The reprojection residuals of one point; parameters `(m_x, m_y, rho)`.
-struct ReprojectionResiduals {
+struct ReprojectionResiduals<'a> {
     focal: f64,
     now: Pixel,
-    past: Vec<PastView>,
+    past: &'a [RelativeFrame],
 }
 
 /// Past-camera depths (in units of the current depth) below this are treated as the point
 /// lying on that camera's image plane: the projection is undefined there.
 const MIN_VIEW_DEPTH: f64 = 1e-9;
 
-impl ReprojectionResiduals {
+impl ReprojectionResiduals<'_> {
     /// `w = R_j ((m_x, m_y, 1) - rho T_j)`, proportional to the point in `F_C(tj)`.
-    #[inline]
-    fn view(&self, v: &PastView, p: &DVector<f64>) -> Result<Vector3<f64>, ArgminError> {
+    #[inline(always)]
+    fn view(v: &RelativeFrame, p: &SVector<f64, 3>) -> Option<Vector3<f64>> {
         let w = v.rotation * (Vector3::new(p[0], p[1], 1.0) - v.t * p[2]);
-        if !w.iter().all(|c| c.is_finite()) || w.z <= MIN_VIEW_DEPTH {
-            return Err(ArgminError::msg("the point is on or behind a past camera's image plane"));
-        }
-        Ok(w)
+        (w.iter().all(|c| c.is_finite()) && w.z > MIN_VIEW_DEPTH).then_some(w)
     }
 }
 
-impl Operator for ReprojectionResiduals {
-    type Param = DVector<f64>;
-    type Output = DVector<f64>;
-
-    fn apply(&self, p: &DVector<f64>) -> Result<DVector<f64>, ArgminError> {
-        let f = self.focal;
-        let mut r = DVector::zeros(2 * (self.past.len() + 1));
-        r[0] = f * p[0] - self.now.x;
-        r[1] = f * p[1] - self.now.y;
-        for (j, v) in self.past.iter().enumerate() {
-            let w = self.view(v, p)?;
-            r[2 * j + 2] = f * w.x / w.z - v.pixel.x;
-            r[2 * j + 3] = f * w.y / w.z - v.pixel.y;
-        }
-        Ok(r)
-    }
-}
-
-impl Jacobian for ReprojectionResiduals {
-    type Param = DVector<f64>;
-    type Jacobian = DMatrix<f64>;
-
-    fn jacobian(&self, p: &DVector<f64>) -> Result<DMatrix<f64>, ArgminError> {
-        let f = self.focal;
-        let mut jac = DMatrix::zeros(2 * (self.past.len() + 1), 3);
-        jac[(0, 0)] = f;
-        jac[(1, 1)] = f;
-        for (j, v) in self.past.iter().enumerate() {
-            let w = self.view(v, p)?;
-            // dw/d(m_x, m_y, rho) = [R e1, R e2, -R T].
-            let dw = [v.rotation.column(0).into_owned(), v.rotation.column(1).into_owned(), -(v.rotation * v.t)];
+impl ResidualBlocks<3> for ReprojectionResiduals<'_> {
+    fn residuals<F: FnMut(Vector2<f64>, &SMatrix<f64, 2, 3>)>(&self, p: &SVector<f64, 3>, mut f: F) -> Option<()> {
+        let fo = self.focal;
+        let jac_now = SMatrix::<f64, 2, 3>::new(fo, 0.0, 0.0, 0.0, fo, 0.0);
+        f(Vector2::new(fo * p[0] - self.now.x, fo * p[1] - self.now.y), &jac_now);
+        for v in self.past {
+            let w = Self::view(v, p)?;
             let iz = 1.0 / w.z;
+            let (px, py) = (w.x * iz, w.y * iz);
+            // dw/d(m_x, m_y, rho) = [R e1, R e2, -R T].
+            let rt = v.rotation * v.t;
+            let dw = [
+                (v.rotation[(0, 0)], v.rotation[(1, 0)], v.rotation[(2, 0)]),
+                (v.rotation[(0, 1)], v.rotation[(1, 1)], v.rotation[(2, 1)]),
+                (-rt.x, -rt.y, -rt.z),
+            ];
+            let mut jac = SMatrix::<f64, 2, 3>::zeros();
             for (k, d) in dw.iter().enumerate() {
-                jac[(2 * j + 2, k)] = f * (d.x - w.x * iz * d.z) * iz;
-                jac[(2 * j + 3, k)] = f * (d.y - w.y * iz * d.z) * iz;
+                jac[(0, k)] = fo * (d.0 - px * d.2) * iz;
+                jac[(1, k)] = fo * (d.1 - py * d.2) * iz;
             }
+            f(Vector2::new(fo * px - v.pixel.x, fo * py - v.pixel.y), &jac);
         }
-        Ok(jac)
+        Some(())
+    }
+
+    fn values<F: FnMut(Vector2<f64>)>(&self, p: &SVector<f64, 3>, mut f: F) -> Option<()> {
+        let fo = self.focal;
+        f(Vector2::new(fo * p[0] - self.now.x, fo * p[1] - self.now.y));
+        for v in self.past {
+            let w = Self::view(v, p)?;
+            f(Vector2::new(fo * w.x / w.z - v.pixel.x, fo * w.y / w.z - v.pixel.y));
+        }
+        Some(())
     }
 }
 
-/// What one Gauss-Newton solve gave.
-struct Solve<O> {
-    /// Best parameters, if the solve converged to finite values.
-    param: Option<DVector<f64>>,
-    /// The problem, handed back by argmin.
-    problem: Option<O>,
-    iterations: u64,
-    converged: bool,
-    hit_max_iters: bool,
-}
-
-fn gauss_newton<O>(problem: O, init: DVector<f64>, config: &ArgminLsConfig, stats: &mut EstimatorStats) -> Solve<O>
-where
-    O: Operator<Param = DVector<f64>, Output = DVector<f64>> + Jacobian<Param = DVector<f64>, Jacobian = DMatrix<f64>>,
-{
-    let mut solve = Solve { param: None, problem: None, iterations: 0, converged: false, hit_max_iters: false };
-    // `cost_tolerance > 0` was validated, so this does not fail; if it did, the solve fails.
-    if let Ok(solver) = GaussNewton::new().with_tolerance(config.cost_tolerance) {
-        let run = Executor::new(problem, solver)
-            .configure(|state| state.param(init).max_iters(config.max_iters))
-            .ctrlc(false)
-            .timer(false)
-            .run();
-        if let Ok(mut result) = run {
-            let state = &result.state;
-            solve.iterations = state.get_iter();
-            solve.converged = matches!(state.get_termination_reason(), Some(TerminationReason::SolverConverged));
-            solve.hit_max_iters = matches!(state.get_termination_reason(), Some(TerminationReason::MaxItersReached));
-            solve.param = state
-                .get_best_param()
-                .or(state.get_param())
-                .filter(|p| solve.converged && p.iter().all(|c| c.is_finite()))
-                .cloned();
-            solve.problem = result.problem.take_problem();
-        }
-    }
-    stats.iterations += solve.iterations;
-    stats.solver_converged += u64::from(solve.converged);
-    stats.solver_max_iterations += u64::from(solve.hit_max_iters);
-    solve
+/// Books a solve's outcome in the counters; the parameters if it converged to finite values.
+fn book<const N: usize>(
+    termination: Termination,
+    iterations: usize,
+    x: &SVector<f64, N>,
+    stats: &mut EstimatorStats,
+) -> Option<SVector<f64, N>> {
+    stats.iterations += iterations as u64;
+    let converged = termination == Termination::Converged;
+    stats.solver_converged += u64::from(converged);
+    stats.solver_max_iterations += u64::from(termination == Termination::MaxIterations);
+    (converged && x.iter().all(|v| v.is_finite())).then_some(*x)
 }
 
 /// Criterion (19) for one point from `u0`: `(u, var(u))` or why not.
+#[allow(clippy::too_many_arguments)]
 fn solve_eq19(
+    config: &ArgminLsConfig,
+    f: f64,
+    sigma: f64,
+    frames: &[RelativeFrame],
+    now: Pixel,
+    u0: f64,
+    storage: &mut Vec<(Vector2<f64>, Vector2<f64>)>,
+    stats: &mut EstimatorStats,
+) -> Result<(f64, f64), NoEstimate> {
+    storage.clear();
+    let mut excitation = Excitation::default();
+    for frame in frames {
+        let a = affine_terms(frame, f);
+        storage.push((Vector2::new(a.a_x - now.x, a.a_y - now.y), Vector2::new(a.b_x, a.b_y)));
+        excitation.add(a.b_x, a.b_y);
+    }
+    let mut problem = DenseLm::new(Eq19Residuals(storage), config.kernel, Vector1::new(u0));
+    let report = LevenbergMarquardt::new(config.lm()).minimize(&mut problem);
+    let p = book(report.termination, report.iterations, problem.x(), stats).ok_or(NoEstimate::SolverFailure)?;
+    // The same first-order variance as `exact-ls`: the current feature's noise enters every
+    // residual (see `Excitation::effective`).
+    Ok((p[0], (sigma / excitation.effective()).powi(2)))
+}
+
+/// The reprojection criterion for one point from the inverse depth `u0` and the current
+/// feature: `(rho, var(rho))` or why not.
+fn solve_reprojection(
     config: &ArgminLsConfig,
     f: f64,
     sigma: f64,
@@ -310,51 +333,20 @@ fn solve_eq19(
     u0: f64,
     stats: &mut EstimatorStats,
 ) -> Result<(f64, f64), NoEstimate> {
-    let m = 2 * frames.len();
-    let mut offset = DVector::zeros(m);
-    let mut slope = DVector::zeros(m);
-    let mut excitation = crate::affine::Excitation::default();
-    for (j, frame) in frames.iter().enumerate() {
-        let a = affine_terms(frame, f);
-        offset[2 * j] = a.a_x - now.x;
-        offset[2 * j + 1] = a.a_y - now.y;
-        slope[2 * j] = a.b_x;
-        slope[2 * j + 1] = a.b_y;
-        excitation.add(a.b_x, a.b_y);
-    }
-    let solve = gauss_newton(Eq19Residuals { offset, slope }, DVector::from_element(1, u0), config, stats);
-    let p = solve.param.ok_or(NoEstimate::SolverFailure)?;
-    // The same first-order variance as `exact-ls`: the current feature's noise enters every
-    // residual (see `Excitation::effective`).
-    Ok((p[0], (sigma / excitation.effective()).powi(2)))
-}
-
-/// The reprojection criterion for one point from the `exact-ls` inverse depth `u_ls`:
-/// `(rho, var(rho))` or why not.
-fn solve_reprojection(
-    config: &ArgminLsConfig,
-    f: f64,
-    sigma: f64,
-    frames: &[RelativeFrame],
-    now: Pixel,
-    u_ls: f64,
-    stats: &mut EstimatorStats,
-) -> Result<(f64, f64), NoEstimate> {
-    if !u_ls.is_finite() {
+    if !u0.is_finite() {
         return Err(NoEstimate::SolverFailure);
     }
-    let problem = ReprojectionResiduals {
-        focal: f,
-        now,
-        past: frames.iter().map(|fr| PastView { rotation: fr.rotation, t: fr.t, pixel: fr.pixel }).collect(),
-    };
-    let init = DVector::from_vec(vec![now.x / f, now.y / f, u_ls]);
-    let solve = gauss_newton(problem, init, config, stats);
-    let p = solve.param.ok_or(NoEstimate::SolverFailure)?;
-    let var = solve
-        .problem
-        .and_then(|pb| pb.jacobian(&p).ok())
-        .and_then(|j| (j.transpose() * j).try_inverse())
+    let residuals = ReprojectionResiduals { focal: f, now, past: frames };
+    // rho >= 0 keeps the point in front of the current camera; relative steps of m are
+    // measured against 1 px.
+    let mut problem = DenseLm::new(residuals, config.kernel, Vector3::new(now.x / f, now.y / f, u0))
+        .with_bounds(Vector3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, 0.0), Vector3::repeat(f64::INFINITY))
+        .with_step_scale(Vector3::new(1.0 / f, 1.0 / f, 0.0));
+    let report = LevenbergMarquardt::new(config.lm()).minimize(&mut problem);
+    let p = book(report.termination, report.iterations, problem.x(), stats).ok_or(NoEstimate::SolverFailure)?;
+    let var = problem
+        .normal_matrix()
+        .try_inverse()
         .map(|inv| sigma * sigma * inv[(2, 2)])
         .filter(|v| v.is_finite() && *v >= 0.0)
         .unwrap_or(f64::INFINITY);
@@ -365,15 +357,14 @@ impl ArgminLs {
     /// Builds the estimator; the configuration is validated here, once.
     pub fn new(config: ArgminLsConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
         config.validate()?;
-        let reference_depths = reference_depths(ctx);
-        let start_inverse_depth = reference_depths.iter().map(|z| 1.0 / z).collect();
         Ok(ArgminLs {
             config,
             focal: ctx.focal,
             pixel_sigma: ctx.pixel_sigma,
             window: FrameWindow::new(ctx.n_points, config.n_pc),
-            reference_depths,
-            start_inverse_depth,
+            reference_depths: reference_depths(ctx),
+            start_inverse_depth: vec![None; ctx.n_points],
+            eq19: Vec::with_capacity(config.n_pc),
             stats: EstimatorStats::default(),
         })
     }
@@ -390,7 +381,7 @@ impl DepthEstimator for ArgminLs {
     }
 
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let ArgminLs { config, focal, pixel_sigma, window, reference_depths, start_inverse_depth, stats } = self;
+        let ArgminLs { config, focal, pixel_sigma, window, reference_depths, start_inverse_depth, eq19, stats } = self;
         let (f, sigma, n_pc, rule) = (*focal, *pixel_sigma, config.n_pc, config.degeneracy);
         window.update_relative(obs.odometry);
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
@@ -407,15 +398,22 @@ impl DepthEstimator for ArgminLs {
             let frames = &frames[..n_pc];
             let (u_ls, window_excitation) = crate::exact_ls::solve_inverse_depth_with_excitation(frames, f, *now);
             let excitation = window_excitation.effective();
-            let start = start_inverse_depth.get(i).copied().unwrap_or(1.0);
+            let previous = start_inverse_depth.get(i).copied().flatten();
             let reference = reference_depths.get(i).copied().unwrap_or(1.0);
             // The degeneracy test does not depend on the candidate: it is applied before
             // any solve (with the smallest accepted depth as candidate, the range passes).
             let judged = rule
                 .judge_at(rule.min_depth, excitation, sigma, reference)
                 .and_then(|_| match config.criterion {
-                    Criterion::Eq19 => solve_eq19(config, f, sigma, frames, *now, start, stats),
-                    Criterion::Reprojection => solve_reprojection(config, f, sigma, frames, *now, u_ls, stats),
+                    Criterion::Eq19 => {
+                        let u0 = previous.unwrap_or(1.0 / reference);
+                        solve_eq19(config, f, sigma, frames, *now, u0, eq19, stats)
+                    }
+                    Criterion::Reprojection => {
+                        // Warm start: the previous sample's solution, else the closed form.
+                        let u0 = previous.unwrap_or(u_ls);
+                        solve_reprojection(config, f, sigma, frames, *now, u0, stats)
+                    }
                 })
                 .and_then(|(u, var_u)| {
                     let z = 1.0 / u;
@@ -427,7 +425,7 @@ impl DepthEstimator for ArgminLs {
             *slot = match judged {
                 Ok((z, var)) => {
                     if let Some(s) = start_inverse_depth.get_mut(i) {
-                        *s = 1.0 / z;
+                        *s = Some(1.0 / z);
                     }
                     DepthEstimate::Valid { depth: z, variance: Some(var).filter(|v| v.is_finite()) }
                 }
@@ -592,7 +590,8 @@ mod tests {
         }
         eprintln!("eq19 vs exact-ls: worst relative difference {worst:e} over {valid} estimates");
         assert!(valid > 1000, "only {valid} valid estimates");
-        assert!(worst < 1e-8, "worst relative difference {worst:e}");
+        // Observed: 6.1e-15 (one Gauss-Newton step of a linear problem, then a null step).
+        assert!(worst < 1e-14, "worst relative difference {worst:e}");
     }
 
     #[test]

@@ -10,20 +10,23 @@
 //! measured frames `t_j`, the reprojection of the point into image `t_j` through the
 //! odometry transform `H_C(tj)/C(t)` minus the feature measured there:
 //! `m = R (X_i/f, Y_i/f, 1) + rho_i t`, `(f m_x/m_z - X~_i(t_j), f m_y/m_z - Y~_i(t_j))`.
-//! Levenberg-Marquardt (Marquardt scaling) minimises the sum of squares, or, with
-//! `huber_delta > 0`, the Huber loss of each residual's norm by iteratively reweighted
-//! normal equations (one outlier feature would otherwise pull the shared `f`). The normal
-//! equations are an arrowhead: independent `3 x 3` point blocks coupled only through `f`.
-//! Each iteration eliminates the point blocks (faer Cholesky of each block, one solve with
-//! the coupling column and the gradient as right-hand sides), solves the Schur complement
-//! on `f` and back-substitutes, so it costs `O(N n_pc)` for `N` points. Each update is
+//! The shared Levenberg-Marquardt loop ([`crate::lsq::lm`], Marquardt scaling) minimises the
+//! sum of squares, or, with `huber_delta > 0` (resp. `cauchy_scale > 0`), the Huber (resp.
+//! Cauchy) loss of each residual's norm by iteratively reweighted normal equations (one
+//! outlier feature would otherwise pull the shared `f`). The normal equations are an
+//! arrowhead: independent `3 x 3` point blocks coupled only through `f`, solved by
+//! [`crate::lsq::schur::Arrowhead`] (nalgebra fixed-size Cholesky of each block, Schur
+//! complement on `f`, back-substitution), so an iteration costs `O(N n_pc)` for `N` points.
+//! Each update is
 //! warm-started from the previous `f` (initially the believed `f_hat = ctx.focal`), with
 //! the depths of the `exact-ls` closed form at that `f` and the measured features.
 //! **Bounds by projection:** after each step `f` is clamped to
 //! `[focal_bounds_ratio[0], focal_bounds_ratio[1]] x f_hat` and every `rho_i` to
 //! `[1/max_depth, 1/min_depth]` of the [`DegeneracyRule`], so depths stay positive; a
-//! projected step is kept only if it lowers the cost (clarabel is not used). All storage,
-//! faer's scratch memory included, is allocated in `new`; an update allocates nothing.
+//! projected step is kept only if it lowers the cost. Box bounds on a smooth problem are
+//! handled by projection rather than by clarabel: a QP solve per iteration would cost more
+//! than the whole update, and a depth pinned at a bound is rejected anyway (failure modes).
+//! All storage is allocated in `new`; an update allocates nothing.
 //!
 //! **Observability of `f`.** Before iterating, the undamped Schur complement
 //! `S = d - sum_i c_i^T A_i^-1 c_i` (px^2, with `f` measured relative to `f_hat`) is the
@@ -42,18 +45,19 @@
 //! of eq. 6, the predictor of eqs. 8-10 (here used backwards, from `t` to `t_j`), the
 //! windowed criterion (19) generalised to reprojection errors with `f` unknown, the
 //! calibration study of section IV (fig. 4(e)) and the conclusion's proposal to refine
-//! the focal value. The initial depth is the minimiser of (19) (MATH.md, finding 3).
+//! the focal value. The initial depth is the minimiser of (19) in its affine form
+//! ([`crate::affine`]).
 //!
 //! **Frames and units.** Features in pixels centred on the principal point; `H_C(tj)/C(t)`
 //! maps `F_C(t)` to `F_C(t_j)` and is built from the odometry poses (eq. 6); its
-//! translation, m, is `-R T` with `T` of MATH.md finding 2. `f` is in px. The output is the
+//! translation, m, is `-R T` with `T` the `t_j` camera centre in `F_C(t)`. `f` is in px. The output is the
 //! camera-frame `z` at `t`, m, with a variance `z^4 sigma^2 [H^-1]_rho` (m^2, first order,
 //! from the joint normal equations, including the uncertainty of `f` when `f` was free;
 //! 0 noise-free).
 //!
 //! **Failure modes.** Fewer than `n_pc` frames: [`NoEstimate::TooFewFrames`]. A window
 //! whose translation barely constrains a depth (the `exact-ls` excitation at the current
-//! `f`, MATH.md finding 4) is judged by the shared [`DegeneracyRule`]
+//! `f`, [`crate::affine::Excitation`]) is judged by the shared [`DegeneracyRule`]
 //! ([`NoEstimate::DegenerateMotion`], the point then takes no part in the joint problem);
 //! depths out of its range after the solve, or pinned at the bound of the projection (the
 //! unconstrained optimum lies outside the range), are [`NoEstimate::Rejected`]. Too little motion
@@ -64,7 +68,8 @@
 //! [`NoEstimate::SolverFailure`] (counted in [`EstimatorStats::rejected_other`]); `f` is
 //! then kept. Iterations, converged solves and solves stopped at `max_iters` are counted in
 //! [`EstimatorStats`]; a solve that stalls (no decrease at the largest damping) counts as
-//! neither and keeps its best point.
+//! neither and keeps its best point. How the last solve ended: [`FocalRefinement::last_solve`]
+//! ([`Termination`]).
 //!
 //! ```
 //! use vsloss_core::{DepthEstimate, DepthEstimator, EstimatorContext, Observation};
@@ -93,14 +98,7 @@
 //! }
 //! ```
 
-use std::mem::MaybeUninit;
-
-use faer::dyn_stack::{MemStack, StackReq};
-use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltRegularization};
-use faer::linalg::cholesky::llt::solve::{solve_in_place, solve_in_place_scratch};
-use faer::linalg::matmul::matmul;
-use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{Accum, Mat, Par};
+use nalgebra::{Matrix1, Matrix3, Vector1, Vector3};
 use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
@@ -110,7 +108,11 @@ use vsloss_core::Pixel;
 
 use crate::affine::{validate_window, DegeneracyRule};
 use crate::exact_ls::solve_inverse_depth_with_excitation;
+use crate::lsq::lm::{LevenbergMarquardt, LmConfig, LmProblem, RobustKernel};
+use crate::lsq::schur::Arrowhead;
 use crate::EstimatorError;
+
+pub use crate::lsq::lm::Termination;
 
 /// The registered name.
 pub const NAME: &str = "focal-refinement";
@@ -119,11 +121,6 @@ pub const NAME: &str = "focal-refinement";
 const P: usize = 3;
 /// Shared parameters: `s = f / f_hat`.
 const Q: usize = 1;
-/// Damping never falls below this, nor rises above `LAMBDA_MAX`.
-const LAMBDA_MIN: f64 = 1e-12;
-const LAMBDA_MAX: f64 = 1e12;
-/// Marquardt damping adds `lambda (H_kk + DAMPING_FLOOR)` to each diagonal entry.
-const DAMPING_FLOOR: f64 = 1e-12;
 /// A point whose depth in a past frame is below this fraction of its current depth is
 /// treated as behind that camera.
 const MIN_DEPTH_RATIO: f64 = 1e-6;
@@ -160,6 +157,9 @@ pub struct FocalRefinementConfig {
     /// linearly (iteratively reweighted), so an outlier feature cannot pull the shared
     /// `f`. `0` is plain least squares.
     pub huber_delta: f64,
+    /// Cauchy scale on each image residual's norm, px (`0`: off; exclusive with
+    /// `huber_delta`): a re-descending kernel, for outliers far beyond the noise.
+    pub cauchy_scale: f64,
     /// The degenerate-motion rule for the depths.
     pub degeneracy: DegeneracyRule,
 }
@@ -177,6 +177,7 @@ impl Default for FocalRefinementConfig {
             max_focal_relative_std: 0.01,
             focal_memory: 0.0,
             huber_delta: 0.0,
+            cauchy_scale: 0.0,
             degeneracy: DegeneracyRule::default(),
         }
     }
@@ -207,11 +208,17 @@ impl FocalRefinementConfig {
             "must be in (0, 1)",
         )?;
         check("huber_delta", self.huber_delta, self.huber_delta >= 0.0, "must be >= 0 px (0: least squares)")?;
+        check(
+            "cauchy_scale",
+            self.cauchy_scale,
+            self.cauchy_scale >= 0.0 && !(self.cauchy_scale > 0.0 && self.huber_delta > 0.0),
+            "must be >= 0 px, and 0 when huber_delta is set",
+        )?;
         check("cost_tolerance", self.cost_tolerance, (0.0..1.0).contains(&self.cost_tolerance), "must be in [0, 1)")?;
         check(
             "initial_damping",
             self.initial_damping,
-            (0.0..=LAMBDA_MAX).contains(&self.initial_damping),
+            (0.0..=crate::lsq::lm::LAMBDA_MAX).contains(&self.initial_damping),
             "must be in [0, 1e12]",
         )?;
         let [lo, hi] = self.focal_bounds_ratio;
@@ -232,23 +239,27 @@ impl FocalRefinementConfig {
         check("focal_memory", self.focal_memory, (0.0..1.0).contains(&self.focal_memory), "must be in [0, 1)")?;
         self.degeneracy.validate(NAME)
     }
-}
 
-/// How the last joint solve ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Termination {
-    /// No point took part: no solve.
-    #[default]
-    NotRun,
-    /// The step or the cost decrease fell below its tolerance.
-    Converged,
-    /// `max_iters` trial steps without convergence; the best point so far is kept.
-    MaxIterations,
-    /// No decrease even at the largest damping; the best point so far is kept.
-    Stalled,
-    /// Not positive definite, non-finite, or a point behind a past camera.
-    SolverFailure,
+    /// The kernel on each image residual's norm.
+    pub fn kernel(&self) -> RobustKernel {
+        if self.huber_delta > 0.0 {
+            RobustKernel::Huber { delta: self.huber_delta }
+        } else if self.cauchy_scale > 0.0 {
+            RobustKernel::Cauchy { scale: self.cauchy_scale }
+        } else {
+            RobustKernel::Squared
+        }
+    }
+
+    fn lm(&self) -> LmConfig {
+        LmConfig {
+            max_iters: self.max_iters,
+            step_tolerance: self.step_tolerance,
+            cost_tolerance: self.cost_tolerance,
+            norm_tolerance: 0.0,
+            initial_damping: self.initial_damping,
+        }
+    }
 }
 
 /// What the last update's joint solve did.
@@ -284,9 +295,8 @@ impl FocalPrior {
     }
 
     /// Adds the prior to the normal equations at `s`; returns its cost.
-    fn apply(&self, system: &mut Arrowhead, s: f64) -> f64 {
-        system.shared[(0, 0)] += self.information;
-        system.grad_shared[(0, 0)] += self.information * (s - self.s);
+    fn apply(&self, system: &mut Arrowhead<P, Q>, s: f64) -> f64 {
+        system.add_shared(Matrix1::new(self.information), Vector1::new(self.information * (s - self.s)));
         self.cost(s)
     }
 }
@@ -316,7 +326,7 @@ pub struct FocalRefinement {
     refined: bool,
     prior: FocalPrior,
     window: FrameWindow,
-    system: Arrowhead,
+    system: Arrowhead<P, Q>,
     active: Vec<ActivePoint>,
     variances: Vec<Option<f64>>,
     last: SolveReport,
@@ -337,7 +347,7 @@ impl FocalRefinement {
             refined: false,
             prior: FocalPrior::default(),
             window: FrameWindow::new(ctx.n_points, config.n_pc),
-            system: Arrowhead::new(P, Q, ctx.n_points),
+            system: Arrowhead::new(ctx.n_points),
             active: Vec::with_capacity(ctx.n_points),
             variances: vec![None; ctx.n_points],
             last: SolveReport::default(),
@@ -355,113 +365,69 @@ impl FocalRefinement {
         self.last
     }
 
-    fn focal_observable(&self, curvature: f64) -> bool {
+    fn focal_observable(config: &FocalRefinementConfig, pixel_sigma: f64, curvature: f64) -> bool {
         if !(curvature.is_finite() && curvature > 0.0) {
             return false;
         }
         let excitation = curvature.sqrt();
-        if excitation < self.config.min_focal_excitation {
+        if excitation < config.min_focal_excitation {
             return false;
         }
-        !(self.config.max_focal_relative_std > 0.0
-            && self.pixel_sigma / excitation > self.config.max_focal_relative_std)
+        !(config.max_focal_relative_std > 0.0 && pixel_sigma / excitation > config.max_focal_relative_std)
     }
 
     /// Runs Levenberg-Marquardt on the active points; on success their `params` hold the
     /// solution and `self.focal` the refined `f` (if free).
     fn solve(&mut self) -> SolveReport {
         let cfg = self.config;
-        let n_pc = cfg.n_pc;
-        let f_ref = self.f_hat;
         let [s_lo, s_hi] = cfg.focal_bounds_ratio;
-        let rho_lo = 1.0 / cfg.degeneracy.max_depth;
-        let rho_hi = 1.0 / cfg.degeneracy.min_depth;
         let mut report = SolveReport { points: self.active.len(), ..SolveReport::default() };
         let fail = |mut r: SolveReport| {
             r.termination = Termination::SolverFailure;
             r
         };
-        let mut s = (self.focal / f_ref).clamp(s_lo, s_hi);
-        let Some(mut cost) = linearize(&self.window, &self.active, &mut self.system, n_pc, s, f_ref, cfg.huber_delta)
-        else {
+        let mut joint = Joint {
+            window: &self.window,
+            active: &mut self.active,
+            system: &mut self.system,
+            n_pc: cfg.n_pc,
+            f_ref: self.f_hat,
+            kernel: cfg.kernel(),
+            s: (self.focal / self.f_hat).clamp(s_lo, s_hi),
+            s_trial: 0.0,
+            s_bounds: [s_lo, s_hi],
+            rho_bounds: [1.0 / cfg.degeneracy.max_depth, 1.0 / cfg.degeneracy.min_depth],
+            prior: FocalPrior::default(),
+            free: false,
+            prebuilt: None,
+        };
+        let Some(cost) = joint.build() else {
             return fail(report);
         };
         // Observability of f: the undamped Schur complement at the starting point.
-        let free = match self.system.reduce(0.0) {
-            Ok(()) => {
-                let curvature = self.system.reduced[(0, 0)];
+        let free = match joint.system.reduce(0.0).ok().and_then(|()| joint.system.schur_complement().map(|m| m[0])) {
+            Some(curvature) => {
                 report.focal_excitation = curvature.max(0.0).sqrt();
-                self.focal_observable(curvature)
+                Self::focal_observable(&cfg, self.pixel_sigma, curvature)
             }
-            Err(Singular) => false,
+            None => false,
         };
         report.focal_free = free;
-        let prior = if free { self.prior } else { FocalPrior::default() };
-        cost += prior.apply(&mut self.system, s);
-        let mut lambda = cfg.initial_damping;
-        report.termination = loop {
-            if report.iterations >= cfg.max_iters {
-                break Termination::MaxIterations;
-            }
-            report.iterations += 1;
-            if self.system.reduce(lambda).is_err() || self.system.solve(free).is_err() {
-                return fail(report);
-            }
-            // Projected trial step and its relative size.
-            let ds = self.system.step_shared[(0, 0)];
-            let s_trial = (s + ds).clamp(s_lo, s_hi);
-            let mut rel_step = (s_trial - s).abs() / s;
-            for (i, pt) in self.active.iter_mut().enumerate() {
-                let [x, y, rho] = pt.params;
-                let tx = x + self.system.step[(0, i)];
-                let ty = y + self.system.step[(1, i)];
-                let trho = (rho + self.system.step[(2, i)]).clamp(rho_lo, rho_hi);
-                pt.trial = [tx, ty, trho];
-                rel_step = rel_step
-                    .max((tx - x).abs() / (1.0 + x.abs()))
-                    .max((ty - y).abs() / (1.0 + y.abs()))
-                    .max((trho - rho).abs() / rho);
-            }
-            if !rel_step.is_finite() {
-                return fail(report);
-            }
-            let trial_cost = total_cost(&self.window, &self.active, n_pc, s_trial * f_ref, cfg.huber_delta)
-                .map(|c| c + prior.cost(s_trial));
-            match trial_cost {
-                Some(tc) if tc <= cost => {
-                    for pt in self.active.iter_mut() {
-                        pt.params = pt.trial;
-                    }
-                    s = s_trial;
-                    let decrease = cost - tc;
-                    let previous = cost;
-                    cost = tc;
-                    lambda = (lambda * 0.1).max(LAMBDA_MIN);
-                    if rel_step <= cfg.step_tolerance || decrease <= cfg.cost_tolerance * previous {
-                        break Termination::Converged;
-                    }
-                    match linearize(&self.window, &self.active, &mut self.system, n_pc, s, f_ref, cfg.huber_delta) {
-                        Some(_) => {
-                            prior.apply(&mut self.system, s);
-                        }
-                        None => return fail(report),
-                    }
-                }
-                _ => {
-                    if rel_step <= cfg.step_tolerance {
-                        // The minimum is reached to tolerance; rounding alone rejected it.
-                        break Termination::Converged;
-                    }
-                    lambda = (lambda * 10.0).max(LAMBDA_MIN);
-                    if lambda > LAMBDA_MAX {
-                        break Termination::Stalled;
-                    }
-                }
-            }
-        };
-        report.cost = cost;
+        joint.free = free;
+        joint.prior = if free { self.prior } else { FocalPrior::default() };
+        // The starting point's equations are built: the loop's first linearisation reuses them.
+        joint.prebuilt = Some(cost);
+        let lm = LevenbergMarquardt::new(cfg.lm()).minimize(&mut joint);
+        report.iterations = lm.iterations;
+        report.termination = lm.termination;
+        report.cost = lm.cost;
+        if lm.termination == Termination::SolverFailure {
+            return report;
+        }
+        let s = joint.s;
+        let prior = joint.prior;
         if free {
-            self.focal = s * f_ref;
+            self.focal = s * self.f_hat;
             self.refined = true;
             self.prior = FocalPrior {
                 s,
@@ -477,7 +443,7 @@ impl FocalRefinement {
             for pt in &self.active {
                 self.variances[pt.index] = Some(0.0);
             }
-        } else if linearize(&self.window, &self.active, &mut self.system, n_pc, s, f_ref, cfg.huber_delta)
+        } else if linearize(&self.window, &self.active, &mut self.system, cfg.n_pc, s, self.f_hat, cfg.kernel())
             .map(|_| prior.apply(&mut self.system, s))
             .is_some()
             && self.system.reduce(0.0).is_ok()
@@ -487,12 +453,84 @@ impl FocalRefinement {
                 let z = 1.0 / pt.params[2];
                 self.variances[pt.index] = self
                     .system
-                    .marginal_variance(i, 2, free)
+                    .marginal_variance(i, 2)
+                    .ok()
                     .map(|v| z.powi(4) * sigma2 * v)
                     .filter(|v| v.is_finite() && *v >= 0.0);
             }
         }
         report
+    }
+}
+
+/// The joint problem of one update for the Levenberg-Marquardt loop: the active points'
+/// `[X, Y, rho]` and `s = f / f_ref`, bounded by projection.
+struct Joint<'a> {
+    window: &'a FrameWindow,
+    active: &'a mut [ActivePoint],
+    system: &'a mut Arrowhead<P, Q>,
+    n_pc: usize,
+    f_ref: f64,
+    kernel: RobustKernel,
+    s: f64,
+    s_trial: f64,
+    s_bounds: [f64; 2],
+    rho_bounds: [f64; 2],
+    prior: FocalPrior,
+    /// Whether `s` is estimated or held.
+    free: bool,
+    /// The cost of equations already built at the current point (without the prior).
+    prebuilt: Option<f64>,
+}
+
+impl Joint<'_> {
+    /// The normal equations at the current point, without the prior.
+    fn build(&mut self) -> Option<f64> {
+        linearize(self.window, self.active, self.system, self.n_pc, self.s, self.f_ref, self.kernel)
+    }
+}
+
+impl LmProblem for Joint<'_> {
+    fn linearize(&mut self) -> Option<f64> {
+        let cost = match self.prebuilt.take() {
+            Some(c) => c,
+            None => self.build()?,
+        };
+        Some(cost + self.prior.apply(self.system, self.s))
+    }
+
+    fn propose(&mut self, lambda: f64) -> Option<f64> {
+        self.system.reduce(lambda).ok()?;
+        self.system.solve(self.free).ok()?;
+        let [s_lo, s_hi] = self.s_bounds;
+        let [rho_lo, rho_hi] = self.rho_bounds;
+        let s = self.s;
+        self.s_trial = (s + self.system.step_shared()[0]).clamp(s_lo, s_hi);
+        let mut rel_step = (self.s_trial - s).abs() / s;
+        for (i, pt) in self.active.iter_mut().enumerate() {
+            let [x, y, rho] = pt.params;
+            let step = self.system.step(i);
+            let (tx, ty) = (x + step[0], y + step[1]);
+            let trho = (rho + step[2]).clamp(rho_lo, rho_hi);
+            pt.trial = [tx, ty, trho];
+            rel_step = rel_step
+                .max((tx - x).abs() / (1.0 + x.abs()))
+                .max((ty - y).abs() / (1.0 + y.abs()))
+                .max((trho - rho).abs() / rho);
+        }
+        Some(rel_step)
+    }
+
+    fn trial_cost(&mut self) -> Option<f64> {
+        total_cost(self.window, self.active, self.n_pc, self.s_trial * self.f_ref, self.kernel)
+            .map(|c| c + self.prior.cost(self.s_trial))
+    }
+
+    fn accept(&mut self) {
+        for pt in self.active.iter_mut() {
+            pt.params = pt.trial;
+        }
+        self.s = self.s_trial;
     }
 }
 
@@ -606,49 +644,37 @@ fn past_point(frame: &RelativeFrame, x: f64, y: f64, rho: f64, f: f64) -> Option
     (m[2] > MIN_DEPTH_RATIO && m.iter().all(|v| v.is_finite())).then_some(m)
 }
 
-/// The cost of one 2-D image residual and its IRLS weight: `|r|^2` and 1 within
-/// `delta` (or for `delta = 0`), else the Huber continuation `2 delta |r| - delta^2` and
-/// `delta / |r|`.
-#[inline(always)]
-fn robust(r0: f64, r1: f64, delta: f64) -> (f64, f64) {
-    let n2 = r0 * r0 + r1 * r1;
-    if delta <= 0.0 || n2 <= delta * delta {
-        return (n2, 1.0);
-    }
-    let n = n2.sqrt();
-    (2.0 * delta * n - delta * delta, delta / n)
-}
-
 /// The (robust) cost at the active points' `trial` parameters, px^2.
-fn total_cost(window: &FrameWindow, active: &[ActivePoint], n_pc: usize, f: f64, delta: f64) -> Option<f64> {
+fn total_cost(window: &FrameWindow, active: &[ActivePoint], n_pc: usize, f: f64, kernel: RobustKernel) -> Option<f64> {
     let mut cost = 0.0;
     for pt in active {
         let [x, y, rho] = pt.trial;
-        cost += robust(x - pt.measured.x, y - pt.measured.y, delta).0;
+        let (r0, r1) = (x - pt.measured.x, y - pt.measured.y);
+        cost += kernel.cost_weight(r0 * r0 + r1 * r1).0;
         for frame in &window.relative(pt.index)[..n_pc] {
             let m = past_point(frame, x, y, rho, f)?;
             let rx = f * m[0] / m[2] - frame.pixel.x;
             let ry = f * m[1] / m[2] - frame.pixel.y;
-            cost += robust(rx, ry, delta).0;
+            cost += kernel.cost_weight(rx * rx + ry * ry).0;
         }
     }
     cost.is_finite().then_some(cost)
 }
 
 /// Fills the arrowhead normal equations `J^T W J`, `J^T W r` at the active points'
-/// `params` and `s = f / f_ref`, with the IRLS weights `W` of the Huber threshold `delta`
-/// (all 1 for `delta = 0`); returns the cost, px^2.
+/// `params` and `s = f / f_ref`, with the IRLS weights `W` of `kernel`; returns the cost,
+/// px^2.
 fn linearize(
     window: &FrameWindow,
     active: &[ActivePoint],
-    system: &mut Arrowhead,
+    system: &mut Arrowhead<P, Q>,
     n_pc: usize,
     s: f64,
     f_ref: f64,
-    delta: f64,
+    kernel: RobustKernel,
 ) -> Option<f64> {
     let f = s * f_ref;
-    system.set_len(active.len());
+    system.set_len(active.len()).ok()?;
     let (mut cost, mut d, mut gs) = (0.0, 0.0, 0.0);
     for (i, pt) in active.iter().enumerate() {
         let [x, y, rho] = pt.params;
@@ -657,7 +683,7 @@ fn linearize(
         let mut g = [0.0; P];
         // The current image: residual (X - X~, Y - Y~), Jacobian identity in (X, Y).
         let (r0, r1) = (x - pt.measured.x, y - pt.measured.y);
-        let (c0, w0) = robust(r0, r1, delta);
+        let (c0, w0) = kernel.cost_weight(r0 * r0 + r1 * r1);
         cost += c0;
         a[0][0] += w0;
         a[1][1] += w0;
@@ -669,7 +695,7 @@ fn linearize(
             let inv = 1.0 / m[2];
             let (px, py) = (m[0] * inv, m[1] * inv);
             let res = [f * px - frame.pixel.x, f * py - frame.pixel.y];
-            let (cr, w) = robust(res[0], res[1], delta);
+            let (cr, w) = kernel.cost_weight(res[0] * res[0] + res[1] * res[1]);
             cost += cr;
             // dm/dX, dm/dY, dm/drho, dm/df.
             let mut dm = [[0.0; 3]; 4];
@@ -705,216 +731,16 @@ fn linearize(
                 gs += w * js[row] * res[row];
             }
         }
-        system.set_block(i, &a, &c, &g);
+        system.set_block(i, Matrix3::from_fn(|k, l| a[k][l]), Vector3::from(c), Vector3::from(g));
     }
-    system.shared[(0, 0)] = d;
-    system.grad_shared[(0, 0)] = gs;
+    system.set_shared(Matrix1::new(d), Vector1::new(gs));
     cost.is_finite().then_some(cost)
-}
-
-/// A block or Schur complement that is not positive definite.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Singular;
-
-/// Normal equations `(H + lambda D) delta = -g` with arrowhead structure: `n` independent
-/// `p x p` blocks `A_i`, each coupled only to `q` shared parameters through `C_i` (`p x q`),
-/// and the shared block `D_s` (`q x q`). Solved by eliminating the blocks (Schur complement
-/// on the shared parameters), `O(n (p^3 + p^2 q + p q^2) + q^3)`. Storage is allocated
-/// once for `capacity` blocks.
-#[derive(Debug, Clone)]
-struct Arrowhead {
-    p: usize,
-    q: usize,
-    n: usize,
-    /// `A_i` in columns `[i p, (i + 1) p)`.
-    blocks: Mat<f64>,
-    /// `C_i` in columns `[i q, (i + 1) q)`.
-    coupling: Mat<f64>,
-    /// `g_i` in column `i`.
-    grad: Mat<f64>,
-    /// `D_s`.
-    shared: Mat<f64>,
-    /// `g_s`.
-    grad_shared: Mat<f64>,
-    /// Cholesky factor of one damped block.
-    factor: Mat<f64>,
-    /// `A_i^-1 [C_i | g_i]` (damped) in columns `[i (q + 1), (i + 1) (q + 1))`.
-    solved: Mat<f64>,
-    /// The damped Schur complement `D_s - sum C_i^T A_i^-1 C_i`.
-    reduced: Mat<f64>,
-    /// Its Cholesky factor, after [`Arrowhead::solve`] with the shared parameters free.
-    reduced_factor: Mat<f64>,
-    /// The reduced gradient `g_s - sum C_i^T A_i^-1 g_i`.
-    reduced_rhs: Mat<f64>,
-    /// The block steps, column `i`.
-    step: Mat<f64>,
-    /// The shared step.
-    step_shared: Mat<f64>,
-    /// A `p x 1` work column.
-    unit: Mat<f64>,
-    /// A `q x 1` work column.
-    unit_shared: Mat<f64>,
-    /// faer's scratch memory.
-    scratch: Vec<MaybeUninit<u8>>,
-}
-
-impl Arrowhead {
-    fn new(p: usize, q: usize, capacity: usize) -> Self {
-        let req = StackReq::any_of(&[
-            cholesky_in_place_scratch::<f64>(p, Par::Seq, Default::default()),
-            cholesky_in_place_scratch::<f64>(q, Par::Seq, Default::default()),
-            solve_in_place_scratch::<f64>(p, q + 1, Par::Seq),
-            solve_in_place_scratch::<f64>(q, 1, Par::Seq),
-        ]);
-        Arrowhead {
-            p,
-            q,
-            n: 0,
-            blocks: Mat::zeros(p, p * capacity),
-            coupling: Mat::zeros(p, q * capacity),
-            grad: Mat::zeros(p, capacity),
-            shared: Mat::zeros(q, q),
-            grad_shared: Mat::zeros(q, 1),
-            factor: Mat::zeros(p, p),
-            solved: Mat::zeros(p, (q + 1) * capacity),
-            reduced: Mat::zeros(q, q),
-            reduced_factor: Mat::zeros(q, q),
-            reduced_rhs: Mat::zeros(q, 1),
-            step: Mat::zeros(p, capacity),
-            step_shared: Mat::zeros(q, 1),
-            unit: Mat::zeros(p, 1),
-            unit_shared: Mat::zeros(q, 1),
-            scratch: vec![MaybeUninit::uninit(); req.unaligned_bytes_required()],
-        }
-    }
-
-    /// Uses the first `n` blocks (`n <= capacity`).
-    fn set_len(&mut self, n: usize) {
-        self.n = n.min(self.grad.ncols());
-    }
-
-    /// Writes block `i` (`p = 3`, `q = 1`).
-    fn set_block(&mut self, i: usize, a: &[[f64; P]; P], c: &[f64; P], g: &[f64; P]) {
-        for (k, row) in a.iter().enumerate() {
-            for (l, v) in row.iter().enumerate() {
-                self.blocks[(k, i * P + l)] = *v;
-            }
-            self.coupling[(k, i)] = c[k];
-            self.grad[(k, i)] = g[k];
-        }
-    }
-
-    /// Eliminates the blocks with damping `lambda`: fills `solved`, `reduced` and
-    /// `reduced_rhs`.
-    fn reduce(&mut self, lambda: f64) -> Result<(), Singular> {
-        let (p, q) = (self.p, self.q);
-        let stack = MemStack::new(&mut self.scratch);
-        self.reduced.copy_from(&self.shared);
-        for k in 0..q {
-            let d = self.reduced[(k, k)];
-            self.reduced[(k, k)] = d + lambda * (d + DAMPING_FLOOR);
-        }
-        self.reduced_rhs.copy_from(&self.grad_shared);
-        for i in 0..self.n {
-            self.factor.copy_from(self.blocks.as_ref().submatrix(0, i * p, p, p));
-            for k in 0..p {
-                let d = self.factor[(k, k)];
-                self.factor[(k, k)] = d + lambda * (d + DAMPING_FLOOR);
-            }
-            cholesky_in_place(self.factor.as_mut(), LltRegularization::default(), Par::Seq, stack, Default::default())
-                .map_err(|_| Singular)?;
-            let c = self.coupling.as_ref().submatrix(0, i * q, p, q);
-            let mut w = self.solved.as_mut().submatrix_mut(0, i * (q + 1), p, q + 1);
-            w.rb_mut().submatrix_mut(0, 0, p, q).copy_from(c);
-            w.rb_mut().col_mut(q).copy_from(self.grad.as_ref().col(i));
-            solve_in_place(self.factor.as_ref(), w.rb_mut(), Par::Seq, stack);
-            matmul(self.reduced.as_mut(), Accum::Add, c.transpose(), w.rb().submatrix(0, 0, p, q), -1.0, Par::Seq);
-            matmul(self.reduced_rhs.as_mut(), Accum::Add, c.transpose(), w.rb().submatrix(0, q, p, 1), -1.0, Par::Seq);
-        }
-        let finite = (0..q).all(|k| self.reduced_rhs[(k, 0)].is_finite())
-            && (0..q).all(|k| (0..q).all(|l| self.reduced[(k, l)].is_finite()));
-        if finite {
-            Ok(())
-        } else {
-            Err(Singular)
-        }
-    }
-
-    /// After [`Arrowhead::reduce`]: the step, with the shared parameters free or held.
-    fn solve(&mut self, shared_free: bool) -> Result<(), Singular> {
-        let (p, q) = (self.p, self.q);
-        let stack = MemStack::new(&mut self.scratch);
-        if shared_free {
-            self.reduced_factor.copy_from(&self.reduced);
-            cholesky_in_place(
-                self.reduced_factor.as_mut(),
-                LltRegularization::default(),
-                Par::Seq,
-                stack,
-                Default::default(),
-            )
-            .map_err(|_| Singular)?;
-            for k in 0..q {
-                self.step_shared[(k, 0)] = -self.reduced_rhs[(k, 0)];
-            }
-            solve_in_place(self.reduced_factor.as_ref(), self.step_shared.as_mut(), Par::Seq, stack);
-        } else {
-            self.step_shared.fill(0.0);
-        }
-        for i in 0..self.n {
-            let w = self.solved.as_ref().submatrix(0, i * (q + 1), p, q + 1);
-            let mut st = self.step.as_mut().submatrix_mut(0, i, p, 1);
-            st.copy_from(w.submatrix(0, q, p, 1));
-            matmul(st.rb_mut(), Accum::Add, w.submatrix(0, 0, p, q), self.step_shared.as_ref(), 1.0, Par::Seq);
-            for k in 0..p {
-                st[(k, 0)] = -st[(k, 0)];
-            }
-        }
-        let finite = (0..q).all(|k| self.step_shared[(k, 0)].is_finite())
-            && (0..self.n).all(|i| (0..p).all(|k| self.step[(k, i)].is_finite()));
-        if finite {
-            Ok(())
-        } else {
-            Err(Singular)
-        }
-    }
-
-    /// After [`Arrowhead::reduce`] with `lambda = 0` and [`Arrowhead::solve`]: the diagonal
-    /// entry of `H^-1` for component `k` of block `i`,
-    /// `[A_i^-1]_kk + w^T S^-1 w` with `w = (A_i^-1 C_i)[k, :]` when the shared parameters
-    /// are free.
-    fn marginal_variance(&mut self, i: usize, k: usize, shared_free: bool) -> Option<f64> {
-        let (p, q) = (self.p, self.q);
-        let stack = MemStack::new(&mut self.scratch);
-        self.factor.copy_from(self.blocks.as_ref().submatrix(0, i * p, p, p));
-        cholesky_in_place(self.factor.as_mut(), LltRegularization::default(), Par::Seq, stack, Default::default())
-            .ok()?;
-        self.unit.fill(0.0);
-        self.unit[(k, 0)] = 1.0;
-        solve_in_place(self.factor.as_ref(), self.unit.as_mut(), Par::Seq, stack);
-        let mut v = self.unit[(k, 0)];
-        if shared_free {
-            for l in 0..q {
-                self.unit_shared[(l, 0)] = self.solved[(k, i * (q + 1) + l)];
-            }
-            solve_in_place(self.reduced_factor.as_ref(), self.unit_shared.as_mut(), Par::Seq, stack);
-            for l in 0..q {
-                v += self.solved[(k, i * (q + 1) + l)] * self.unit_shared[(l, 0)];
-            }
-        }
-        v.is_finite().then_some(v)
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::test_support::record;
-    use faer::linalg::solvers::DenseSolveCore;
-    use faer::prelude::Solve;
-    use faer::Side;
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
     use vsloss_core::record::RunRecorder;
     use vsloss_core::{DepthInL, LossSchedule, RunSpec, Scenario, SensorConfig};
 
@@ -1096,6 +922,8 @@ mod tests {
             ("min_focal_excitation", FocalRefinementConfig { min_focal_excitation: -1.0, ..d }),
             ("max_focal_relative_std", FocalRefinementConfig { max_focal_relative_std: f64::INFINITY, ..d }),
             ("focal_memory", FocalRefinementConfig { focal_memory: 1.0, ..d }),
+            ("cauchy_scale", FocalRefinementConfig { cauchy_scale: -1.0, ..d }),
+            ("cauchy_scale", FocalRefinementConfig { cauchy_scale: 2.0, huber_delta: 3.0, ..d }),
             (
                 "degeneracy.min_depth",
                 FocalRefinementConfig {
@@ -1120,97 +948,6 @@ mod tests {
         assert!(err.to_string().contains("focal_bound"), "{err}");
         params.remove("focal_bound");
         assert!(crate::Registry::builtin().build(NAME, &params, &ctx).is_ok());
-    }
-
-    /// The Schur-complement solve against a dense faer solve of the full normal equations.
-    #[test]
-    fn schur_solve_matches_the_dense_solve() {
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
-        for (p, q, n) in [(3usize, 1usize, 7usize), (3, 2, 5), (2, 3, 4)] {
-            let mut sys = Arrowhead::new(p, q, n);
-            sys.set_len(n);
-            let dim = n * p + q;
-            // H = J^T J + I from a random J with the arrowhead sparsity: each row touches
-            // one block and the shared parameters.
-            let mut h = Mat::<f64>::zeros(dim, dim);
-            let mut g = Mat::<f64>::zeros(dim, 1);
-            for i in 0..n {
-                for _ in 0..(p + q + 3) {
-                    let row: Vec<f64> = (0..p + q).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect();
-                    let r = rng.random::<f64>() * 2.0 - 1.0;
-                    let idx: Vec<usize> = (0..p).map(|k| i * p + k).chain((0..q).map(|l| n * p + l)).collect();
-                    for (a, &ia) in idx.iter().enumerate() {
-                        g[(ia, 0)] += row[a] * r;
-                        for (b, &ib) in idx.iter().enumerate() {
-                            h[(ia, ib)] += row[a] * row[b];
-                        }
-                    }
-                }
-            }
-            for k in 0..dim {
-                h[(k, k)] += 1.0;
-            }
-            for i in 0..n {
-                for k in 0..p {
-                    for l in 0..p {
-                        sys.blocks[(k, i * p + l)] = h[(i * p + k, i * p + l)];
-                    }
-                    for l in 0..q {
-                        sys.coupling[(k, i * q + l)] = h[(i * p + k, n * p + l)];
-                    }
-                    sys.grad[(k, i)] = g[(i * p + k, 0)];
-                }
-            }
-            for k in 0..q {
-                for l in 0..q {
-                    sys.shared[(k, l)] = h[(n * p + k, n * p + l)];
-                }
-                sys.grad_shared[(k, 0)] = g[(n * p + k, 0)];
-            }
-            for lambda in [0.0, 0.3] {
-                let mut hd = h.clone();
-                for k in 0..dim {
-                    hd[(k, k)] += lambda * (h[(k, k)] + DAMPING_FLOOR);
-                }
-                let neg_g = Mat::<f64>::from_fn(dim, 1, |k, _| -g[(k, 0)]);
-                let dense = hd.llt(Side::Lower).unwrap().solve(&neg_g);
-                let lu = hd.partial_piv_lu().solve(&neg_g);
-                sys.reduce(lambda).unwrap();
-                sys.solve(true).unwrap();
-                let mut worst = 0.0f64;
-                for i in 0..n {
-                    for k in 0..p {
-                        worst = worst.max((sys.step[(k, i)] - dense[(i * p + k, 0)]).abs());
-                        worst = worst.max((sys.step[(k, i)] - lu[(i * p + k, 0)]).abs());
-                    }
-                }
-                for l in 0..q {
-                    worst = worst.max((sys.step_shared[(l, 0)] - dense[(n * p + l, 0)]).abs());
-                }
-                assert!(worst < 1e-12, "p={p} q={q} lambda={lambda}: {worst:e}");
-                if lambda == 0.0 {
-                    // Marginal variances are the diagonal of H^-1.
-                    let inv = hd.llt(Side::Lower).unwrap().inverse();
-                    for i in 0..n {
-                        for k in 0..p {
-                            let v = sys.marginal_variance(i, k, true).unwrap();
-                            assert!((v - inv[(i * p + k, i * p + k)]).abs() < 1e-12);
-                        }
-                    }
-                }
-            }
-            // Held shared parameters: the blocks alone.
-            sys.reduce(0.0).unwrap();
-            sys.solve(false).unwrap();
-            for i in 0..n {
-                let a = h.as_ref().submatrix(i * p, i * p, p, p).to_owned();
-                let gi = Mat::<f64>::from_fn(p, 1, |k, _| -g[(i * p + k, 0)]);
-                let x = a.llt(Side::Lower).unwrap().solve(&gi);
-                for k in 0..p {
-                    assert!((sys.step[(k, i)] - x[(k, 0)]).abs() < 1e-12);
-                }
-            }
-        }
     }
 
     #[test]

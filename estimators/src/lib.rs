@@ -19,6 +19,7 @@ mod error;
 pub mod exact_ls;
 pub mod focal_refinement;
 pub mod kalman;
+pub mod lsq;
 pub mod paper_eq24;
 pub mod robust_huber;
 #[cfg(test)]

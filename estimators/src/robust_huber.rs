@@ -1,20 +1,22 @@
-//! `robust-huber`: criterion (19) with the Huber loss, solved as a QP by clarabel.
+//! `robust-huber`: criterion (19) with the Huber loss, solved exactly in the inverse depth.
 //!
-//! **Method.** Eqs. 17-18 are affine in the inverse depth `u = 1/z(t)` (MATH.md, finding 3),
-//! so each past frame `t_j` gives two residuals `r = b u - c` with `b = b_X` (resp. `b_Y`)
-//! and `c = X~ - a_X` (resp. `Y~ - a_Y`), px. Instead of the squares of (19), the estimate
-//! minimises the sum of Huber losses `rho_delta(r)` (quadratic up to `delta` px, linear
-//! beyond), written as the QP `min 0.5 sum m_i^2 + delta sum t_i` over `(u, m, t)` s.t.
-//! `-t_i <= b_i u - c_i - m_i <= t_i` (the form `r_i = m_i + p_i - n_i`, `p, n >= 0` with
-//! `t = p + n`, with half the constraints), and solved by the interior-point solver
-//! clarabel: `1 + 4 n_pc` variables, `4 n_pc` linear inequalities. The QP
-//! solution is then polished: with the residuals split into the quadratic set `Q`
-//! (`|r| <= delta`) and the linear set, the stationarity condition is linear in `u`,
-//! `u = (sum_Q b c - delta sum_not-Q b sign(r)) / sum_Q b^2`; the polished `u` is kept when
-//! it leaves the split unchanged (it is then the exact Huber minimiser, independent of
-//! clarabel's tolerances; on noisy data clarabel's `u` is within about 2e-6 relative of it),
-//! else clarabel's `u` is kept. The QP is skipped when the least-squares solution leaves
-//! every residual within `delta` (it is then the Huber minimiser). Finally the point is rejected when more than
+//! **Method.** Eqs. 17-18 are affine in the inverse depth `u = 1/z(t)` (see
+//! [`crate::affine`]), so each past frame `t_j` gives two residuals `r = b u - c` with
+//! `b = b_X` (resp. `b_Y`) and `c = X~ - a_X` (resp. `Y~ - a_Y`), px. Instead of the squares
+//! of (19), the estimate minimises the sum of Huber losses `rho_delta(r)` (quadratic up to
+//! `delta` px, linear beyond). This is a convex piecewise-quadratic problem in the single
+//! unknown `u`, solved exactly ([`crate::lsq::huber`], `solver = "exact"`, the default): a
+//! segment step from the previous sample's solution for this point (warm start), certified
+//! when it keeps the split of the residuals into the quadratic and the linear regime, else
+//! the breakpoint sweep (sort the `4 n_pc` breakpoints, follow the piecewise-linear
+//! derivative to its sign change, solve that segment). With `solver = "clarabel"` the same
+//! problem is written as the QP `min 0.5 sum m_i^2 + delta sum t_i` over `(u, m, t)` s.t.
+//! `-t_i <= b_i u - c_i - m_i <= t_i` and solved by the interior-point solver clarabel
+//! (`1 + 4 n_pc` variables, `4 n_pc` inequalities), then, with `polish`, replaced by the
+//! segment step at clarabel's `u` when that keeps its split (clarabel's `u` alone is within
+//! about 1e-8 relative of it); polished, the two solvers agree to 1e-9 (tested). The
+//! solve is skipped when the least-squares solution leaves every residual within `delta`
+//! (it is then the Huber minimiser). Finally the point is rejected when more than
 //! `max_outlier_fraction` of its residuals are in the linear regime (see failure modes).
 //! A variance `var(u) = 2 sigma^2 / sum_Q b^2` (nominal pixel noise) is given, propagated to
 //! `var(z) = z^4 var(u)`.
@@ -38,7 +40,7 @@
 //! gate on the jump from the depth propagated by eq. 10.
 //!
 //! **Reference.** Criterion (19) and eqs. 14-18 of Durand Petiteville et al.; the affine
-//! form is MATH.md finding 3. The Huber loss: P. J. Huber, "Robust estimation of a location
+//! form of [`crate::affine`]. The exact solve: [`crate::lsq::huber`]. The Huber loss: P. J. Huber, "Robust estimation of a location
 //! parameter", Ann. Math. Statist. 35 (1964); its QP form: Boyd and Vandenberghe, *Convex
 //! Optimization*, section 6.1 (exercise 4.5); clarabel: Goulart and Chen, "Clarabel: an
 //! interior-point solver for conic programs with quadratic objectives" (2024).
@@ -54,11 +56,12 @@
 //! and noise-aware test (taken at the point's desired depth `Z*`,
 //! [`DegeneracyRule::judge_at`]) before the QP ([`NoEstimate::DegenerateMotion`]), its
 //! depth range on the robust depth ([`NoEstimate::Rejected`]); too many residuals in
-//! the linear regime ([`NoEstimate::Rejected`]); clarabel failing to set up or to reach
-//! `Solved`, or a non-finite result ([`NoEstimate::SolverFailure`]). All but the
-//! degenerate case are counted in `rejected_other`; clarabel's iterations are summed in
-//! `iterations`, its `Solved` runs in `solver_converged` and its iteration-limit stops in
-//! `solver_max_iterations`.
+//! the linear regime ([`NoEstimate::Rejected`]); no residual with a slope, non-finite data,
+//! clarabel failing to set up or to reach `Solved`, or a non-finite result
+//! ([`NoEstimate::SolverFailure`]). All but the degenerate case are counted in
+//! `rejected_other`. Each robust solve that ends is counted in `solver_converged`; the
+//! exact solver's segment steps (plus one per sweep), or clarabel's iterations, are summed
+//! in `iterations`; clarabel's iteration-limit stops count in `solver_max_iterations`.
 //!
 //! ```
 //! use vsloss_core::{DepthEstimate, DepthEstimator, EstimatorContext, Observation};
@@ -97,10 +100,22 @@ use vsloss_core::window::{FrameWindow, RelativeFrame};
 use vsloss_core::Pixel;
 
 use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
+use crate::lsq::huber::{certified_step, Huber1d};
 use crate::EstimatorError;
 
 /// The registered name.
 pub const NAME: &str = "robust-huber";
+
+/// The solver of the one-dimensional Huber problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum HuberSolver {
+    /// The exact warm-started segment step and breakpoint sweep (`"exact"`).
+    #[default]
+    Exact,
+    /// clarabel's interior-point QP, optionally polished (`"clarabel"`).
+    Clarabel,
+}
 
 /// Configuration of [`RobustHuber`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -113,7 +128,9 @@ pub struct RobustHuberConfig {
     /// Largest fraction of a point's residuals allowed beyond `delta` at the solution, in
     /// `(0, 1]`; above it the point is rejected (a current-feature outlier). `1` disables.
     pub max_outlier_fraction: f64,
-    /// Polish clarabel's solution by the exact stationarity condition of the Huber loss.
+    /// `"exact"` (default) or `"clarabel"`.
+    pub solver: HuberSolver,
+    /// With clarabel: polish its solution by the exact stationarity condition.
     pub polish: bool,
     /// clarabel's iteration limit (>= 1).
     pub max_iters: u32,
@@ -127,6 +144,7 @@ impl Default for RobustHuberConfig {
             n_pc: 10,
             delta: 4.0,
             max_outlier_fraction: 0.5,
+            solver: HuberSolver::Exact,
             polish: true,
             max_iters: 100,
             degeneracy: DegeneracyRule::default(),
@@ -167,8 +185,15 @@ pub struct RobustHuber {
     reference_depths: Vec<f64>,
     window: FrameWindow,
     scratch: Scratch,
+    /// Per point: the last robust solution `u`, the warm start of the next exact solve.
+    previous: Vec<Option<f64>>,
     stats: EstimatorStats,
 }
+
+/// clarabel's gap and feasibility tolerances (its defaults are 1e-8): its `u` is then within
+/// about 1e-8 relative of the exact minimiser unpolished, close enough for the polish to
+/// find the minimiser's split.
+const QP_TOLERANCE: f64 = 1e-12;
 
 /// The Huber QP of residuals `b u - c`: `(u, clarabel iterations, status)`, or `None` if
 /// clarabel refuses the problem.
@@ -223,40 +248,19 @@ fn huber_qp(b: &[f64], c: &[f64], delta: f64, max_iters: u32) -> Option<(f64, u3
         rhs.extend([*ci, -ci]);
     }
     let cones = [SupportedConeT::NonnegativeConeT(2 * n)];
-    let settings: DefaultSettings<f64> =
-        DefaultSettingsBuilder::default().verbose(false).max_iter(max_iters).max_threads(1).build().ok()?;
+    let settings: DefaultSettings<f64> = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(max_iters)
+        .max_threads(1)
+        .tol_gap_abs(QP_TOLERANCE)
+        .tol_gap_rel(QP_TOLERANCE)
+        .tol_feas(QP_TOLERANCE)
+        .build()
+        .ok()?;
     let mut solver = DefaultSolver::new(&p_mat, &q, &a_mat, &rhs, &cones, settings).ok()?;
     solver.solve();
     let s = &solver.solution;
     Some((s.x.first().copied().unwrap_or(f64::NAN), s.iterations, s.status))
-}
-
-/// The exact Huber minimiser for the split of the residuals at `u`, if it keeps that split.
-fn polish(b: &[f64], c: &[f64], delta: f64, u: f64) -> Option<f64> {
-    let (mut sbb, mut num) = (0.0, 0.0);
-    for (bi, ci) in b.iter().zip(c) {
-        let r = bi * u - ci;
-        if r.abs() <= delta {
-            sbb += bi * bi;
-            num += bi * ci;
-        } else {
-            num -= delta * bi * r.signum();
-        }
-    }
-    let v = num / sbb;
-    if !v.is_finite() {
-        return None;
-    }
-    let slack = 1e-9 * delta;
-    let same_split = b.iter().zip(c).all(|(bi, ci)| {
-        let (r0, r1) = (bi * u - ci, bi * v - ci);
-        if r0.abs() <= delta {
-            r1.abs() <= delta + slack
-        } else {
-            r1.abs() >= delta - slack && r1.signum() == r0.signum()
-        }
-    });
-    same_split.then_some(v)
 }
 
 impl RobustHuber {
@@ -267,7 +271,12 @@ impl RobustHuber {
             setup: Setup { config, focal: ctx.focal, pixel_sigma: ctx.pixel_sigma },
             reference_depths: reference_depths(ctx),
             window: FrameWindow::new(ctx.n_points, config.n_pc),
-            scratch: Scratch { b: Vec::with_capacity(2 * config.n_pc), c: Vec::with_capacity(2 * config.n_pc) },
+            scratch: Scratch {
+                b: Vec::with_capacity(2 * config.n_pc),
+                c: Vec::with_capacity(2 * config.n_pc),
+                huber: Huber1d::with_capacity(2 * config.n_pc),
+            },
+            previous: vec![None; ctx.n_points],
             stats: EstimatorStats::default(),
         })
     }
@@ -287,14 +296,17 @@ struct Setup {
     pixel_sigma: f64,
 }
 
-/// Scratch buffers: per-residual slopes `b` and targets `c` of the point being solved.
+/// Scratch buffers: per-residual slopes `b` and targets `c` of the point being solved, and
+/// the exact solver's.
 #[derive(Debug, Clone)]
 struct Scratch {
     b: Vec<f64>,
     c: Vec<f64>,
+    huber: Huber1d,
 }
 
-/// One point: `(z, var(z))` or why not.
+/// One point, warm-started from `previous` (the point's last robust `u`): `(z, var(z))`
+/// or why not; `previous` is updated when a robust solve ran.
 fn estimate_point(
     setup: &Setup,
     scratch: &mut Scratch,
@@ -302,6 +314,7 @@ fn estimate_point(
     frames: &[RelativeFrame],
     now: Pixel,
     reference: f64,
+    previous: &mut Option<f64>,
 ) -> Result<(f64, f64), NoEstimate> {
     let (cfg, f, sigma) = (&setup.config, setup.focal, setup.pixel_sigma);
     let rule = &cfg.degeneracy;
@@ -333,20 +346,37 @@ fn estimate_point(
         let z = rule.judge_at(1.0 / u_ls, excitation, sigma, reference)?;
         return Ok((z, z.powi(4) * (sigma / excitation).powi(2)));
     }
-    let (u_qp, iterations, status) = huber_qp(b, c, cfg.delta, cfg.max_iters).ok_or(NoEstimate::SolverFailure)?;
-    stats.iterations += u64::from(iterations);
-    match status {
-        SolverStatus::Solved => stats.solver_converged += 1,
-        SolverStatus::MaxIterations => {
-            stats.solver_max_iterations += 1;
-            return Err(NoEstimate::SolverFailure);
+    let u = match cfg.solver {
+        HuberSolver::Exact => {
+            let solution =
+                scratch.huber.solve(b, c, cfg.delta, previous.or(Some(u_ls))).ok_or(NoEstimate::SolverFailure)?;
+            stats.iterations += (solution.newton_steps + usize::from(solution.swept)) as u64;
+            stats.solver_converged += 1;
+            solution.u
         }
-        _ => return Err(NoEstimate::SolverFailure),
-    }
-    if !u_qp.is_finite() {
-        return Err(NoEstimate::SolverFailure);
-    }
-    let u = if cfg.polish { polish(b, c, cfg.delta, u_qp).unwrap_or(u_qp) } else { u_qp };
+        HuberSolver::Clarabel => {
+            let (u_qp, iterations, status) =
+                huber_qp(b, c, cfg.delta, cfg.max_iters).ok_or(NoEstimate::SolverFailure)?;
+            stats.iterations += u64::from(iterations);
+            match status {
+                SolverStatus::Solved => stats.solver_converged += 1,
+                SolverStatus::MaxIterations => {
+                    stats.solver_max_iterations += 1;
+                    return Err(NoEstimate::SolverFailure);
+                }
+                _ => return Err(NoEstimate::SolverFailure),
+            }
+            if !u_qp.is_finite() {
+                return Err(NoEstimate::SolverFailure);
+            }
+            if cfg.polish {
+                certified_step(b, c, cfg.delta, u_qp).unwrap_or(u_qp)
+            } else {
+                u_qp
+            }
+        }
+    };
+    *previous = Some(u);
     let (mut linear, mut sbb_quadratic) = (0usize, 0.0);
     for (bi, ci) in b.iter().zip(c) {
         if (bi * u - ci).abs() > cfg.delta {
@@ -375,7 +405,7 @@ impl DepthEstimator for RobustHuber {
     }
 
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let RobustHuber { setup, reference_depths, window, scratch, stats } = self;
+        let RobustHuber { setup, reference_depths, window, scratch, previous, stats } = self;
         let n_pc = setup.config.n_pc;
         window.update_relative(obs.odometry);
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
@@ -396,6 +426,7 @@ impl DepthEstimator for RobustHuber {
                 &frames[..n_pc],
                 *now,
                 reference_depths.get(i).copied().unwrap_or(1.0),
+                &mut previous[i],
             ) {
                 Ok((z, var)) => DepthEstimate::Valid { depth: z, variance: Some(var).filter(|v| v.is_finite()) },
                 Err(why) => {
@@ -555,6 +586,55 @@ mod tests {
     }
 
     #[test]
+    fn the_exact_solver_agrees_with_clarabel_under_noise_and_outliers() {
+        let sensors = SensorConfig {
+            pixel_sigma: 2.0,
+            odometry_sigma: 0.05,
+            outlier_probability: 0.03,
+            outlier_half_width: 400.0,
+            ..SensorConfig::default()
+        };
+        // Worst relative depth difference: [unpolished, polished].
+        let (mut worst, mut compared, mut solves) = ([0.0f64; 2], 0usize, 0u64);
+        for run in 0..6 {
+            let spec = spec(sensors, 5.0, run);
+            let ctx = spec.estimator_context().unwrap();
+            for n_pc in [10, 25] {
+                let exact_cfg = RobustHuberConfig { n_pc, ..Default::default() };
+                let mut exact = RobustHuber::new(exact_cfg, &ctx).unwrap();
+                let a = record(&spec, &mut exact);
+                solves += exact.stats().solver_converged;
+                // Polished, and clarabel's interior point alone.
+                for polish in [true, false] {
+                    let qp_cfg = RobustHuberConfig { solver: HuberSolver::Clarabel, polish, ..exact_cfg };
+                    let mut qp = RobustHuber::new(qp_cfg, &ctx).unwrap();
+                    let b = record(&spec, &mut qp);
+                    for (ra, rb) in a.rows.iter().zip(&b.rows) {
+                        match (ra.estimate, rb.estimate) {
+                            (DepthEstimate::Valid { depth: za, .. }, DepthEstimate::Valid { depth: zb, .. }) => {
+                                worst[usize::from(polish)] = worst[usize::from(polish)].max((za - zb).abs() / za);
+                                compared += 1;
+                            }
+                            (x, y) => assert_eq!(x, y, "run {run} n_pc {n_pc} polish {polish} k={}", ra.sample),
+                        }
+                    }
+                    assert_eq!(exact.stats().solver_converged, qp.stats().solver_converged);
+                }
+            }
+        }
+        eprintln!(
+            "exact vs clarabel: worst relative difference {:e} unpolished, {:e} polished, over {compared} \
+             estimates, {solves} robust solves",
+            worst[0], worst[1]
+        );
+        assert!(solves > 500, "only {solves} robust solves ran");
+        // Observed: 0 polished (the certified step lands on the exact minimiser's split and
+        // formula), 8.5e-9 for clarabel's interior point alone at tolerance 1e-12.
+        assert!(worst[1] <= 1e-9, "polished: worst relative difference {:e}", worst[1]);
+        assert!(worst[0] <= 1e-7, "unpolished: worst relative difference {:e}", worst[0]);
+    }
+
+    #[test]
     fn a_past_outlier_is_outvoted_and_a_current_outlier_is_rejected() {
         let (camera, track) = vsloss_core::synthetic::demo_track(12);
         let ctx = EstimatorContext {
@@ -619,6 +699,10 @@ mod tests {
         bad(RobustHuberConfig { max_outlier_fraction: 0.0, ..d }, "max_outlier_fraction");
         bad(RobustHuberConfig { max_outlier_fraction: 1.5, ..d }, "max_outlier_fraction");
         bad(RobustHuberConfig { max_iters: 0, ..d }, "max_iters");
+        let mut p = toml::Table::new();
+        p.insert("solver".into(), toml::Value::String("simplex".into()));
+        let err = Registry::builtin().build(NAME, &p, &ctx).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(err.contains("exact") && err.contains("clarabel"), "{err}");
         let degeneracy = DegeneracyRule { max_relative_std: -0.1, ..DegeneracyRule::default() };
         bad(RobustHuberConfig { degeneracy, ..d }, "degeneracy.max_relative_std");
 

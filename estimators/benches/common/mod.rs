@@ -1,10 +1,15 @@
-//! Shared fixtures of the estimator benchmarks: a noise-free orbit around a grid of `N`
-//! points, and a driver that times `update` calls with a full window only.
+//! Shared fixtures of the estimator benchmarks: an orbit around a grid of `N` points,
+//! noise-free or noisy (pixel noise, odometry noise and outliers, so that the robust and
+//! iterative solves actually run), and a driver that times `update` calls with a full
+//! window only.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Vector3, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use vsloss_core::synthetic::{constant_screw, SyntheticSample};
 use vsloss_core::{Camera, CameraToWorld, DepthEstimate, DepthEstimator, EstimatorContext, Observation};
 use vsloss_estimators::Registry;
@@ -37,14 +42,81 @@ pub fn orbit(n_points: usize, n_samples: usize) -> (Camera, Vec<SyntheticSample>
     (camera, track, depths)
 }
 
-/// The context of the fixture (noise-free, nominal 1 px noise for the noise-aware rules).
-pub fn context(camera: &Camera, depths: &[f64]) -> EstimatorContext {
+/// Sensor noise of a fixture.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Noise {
+    /// Pixel noise standard deviation, px.
+    pub pixel_sigma: f64,
+    /// Relative odometry noise per screw component.
+    pub odometry_sigma: f64,
+    /// Probability that a feature is replaced by a uniform position within
+    /// `OUTLIER_HALF_WIDTH` px of the principal point.
+    pub outlier_probability: f64,
+}
+
+impl Noise {
+    /// Noise-free features and odometry (the noise-aware rules use a nominal 1 px, 1 %).
+    pub const NONE: Noise = Noise { pixel_sigma: 0.0, odometry_sigma: 0.0, outlier_probability: 0.0 };
+    /// 2 px pixel noise, 5 % odometry noise, 2 % outliers.
+    #[allow(dead_code)] // Only the `estimators` bench times the noisy fixture.
+    pub const NOISY: Noise = Noise { pixel_sigma: 2.0, odometry_sigma: 0.05, outlier_probability: 0.02 };
+}
+
+/// Half-width of the square outliers are drawn in, px.
+const OUTLIER_HALF_WIDTH: f64 = 400.0;
+/// Seed of the noisy fixture.
+const NOISE_SEED: u64 = 2026;
+
+/// The track with `noise` applied: odometry integrated from the perturbed screws, pixel
+/// noise and outliers on the features (seeded, so every bench run sees the same data).
+pub fn perturb(track: &[SyntheticSample], noise: Noise) -> Vec<SyntheticSample> {
+    if noise == Noise::NONE {
+        return track.to_vec();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED);
+    let mut pose = track.first().map(|s| s.pose).unwrap_or_else(CameraToWorld::identity);
+    track
+        .iter()
+        .map(|s| {
+            let mut screw = s.screw;
+            if s.sample > 0 {
+                for c in 0..6 {
+                    let n: f64 = StandardNormal.sample(&mut rng);
+                    screw[c] *= 1.0 + noise.odometry_sigma * n;
+                }
+                pose = pose.advance(&screw, TE);
+            }
+            let features = s
+                .features
+                .iter()
+                .map(|f| {
+                    f.map(|p| {
+                        if rng.random::<f64>() < noise.outlier_probability {
+                            let mut uniform = || OUTLIER_HALF_WIDTH * (2.0 * rng.random::<f64>() - 1.0);
+                            vsloss_core::Pixel::new(uniform(), uniform())
+                        } else {
+                            let (nx, ny): (f64, f64) =
+                                (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+                            vsloss_core::Pixel::new(p.x + noise.pixel_sigma * nx, p.y + noise.pixel_sigma * ny)
+                        }
+                    })
+                })
+                .collect();
+            SyntheticSample { sample: s.sample, pose, screw, features, depths: s.depths.clone() }
+        })
+        .collect()
+}
+
+/// The context of the fixture: the noise levels, or a nominal 1 px, 1 % noise-free, for
+/// the noise-aware rules.
+pub fn context(camera: &Camera, depths: &[f64], noise: Noise) -> EstimatorContext {
+    let noisy = noise != Noise::NONE;
     EstimatorContext {
         n_points: depths.len(),
         sampling_period: TE,
         focal: camera.focal,
-        pixel_sigma: 1.0,
-        odometry_sigma: 0.01,
+        pixel_sigma: if noisy { noise.pixel_sigma } else { 1.0 },
+        odometry_sigma: if noisy { noise.odometry_sigma } else { 0.01 },
         desired_depths: depths.to_vec(),
     }
 }
@@ -79,11 +151,29 @@ pub struct Fixture {
 }
 
 impl Fixture {
-    /// `name` with window `n_pc` (or none) on `n_points` points.
+    /// `name` with window `n_pc` (or none) on `n_points` points, noise-free.
     pub fn new(name: &str, n_pc: Option<usize>, n_points: usize) -> Self {
+        Self::with_noise(name, n_pc, n_points, Noise::NONE)
+    }
+
+    /// `name` with window `n_pc` (or none) on `n_points` points under `noise`.
+    pub fn with_noise(name: &str, n_pc: Option<usize>, n_points: usize, noise: Noise) -> Self {
         let warm = n_pc.unwrap_or(10) + 1;
         let (camera, track, depths) = orbit(n_points, warm + TIMED_PER_INSTANCE);
-        Fixture { name: name.to_string(), params: params(n_pc), ctx: context(&camera, &depths), track, warm }
+        let track = perturb(&track, noise);
+        Fixture { name: name.to_string(), params: params(n_pc), ctx: context(&camera, &depths, noise), track, warm }
+    }
+
+    /// The estimator's counters after one pass over the timed samples (to check that a
+    /// fixture exercises the solve it is meant to time).
+    #[allow(dead_code)] // Only the `estimators` bench checks its fixture.
+    pub fn stats_after_one_pass(&self) -> vsloss_core::EstimatorStats {
+        let mut out = vec![DepthEstimate::valid(1.0); self.ctx.n_points];
+        let mut est = self.build();
+        for s in &self.track {
+            est.update(&observation(s), &mut out);
+        }
+        est.stats()
     }
 
     fn build(&self) -> Box<dyn DepthEstimator> {
