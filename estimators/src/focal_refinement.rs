@@ -18,8 +18,9 @@
 //! [`crate::lsq::schur::Arrowhead`] (nalgebra fixed-size Cholesky of each block, Schur
 //! complement on `f`, back-substitution), so an iteration costs `O(N n_pc)` for `N` points.
 //! Each update is
-//! warm-started from the previous `f` (initially the believed `f_hat = ctx.focal`), with
-//! the depths of the `exact-ls` closed form at that `f` and the measured features.
+//! warm-started from the previous `f` (initially the believed `f_hat = ctx.focal`), each
+//! point's previous solution (the depth of the `exact-ls` closed form at that `f` for a
+//! point without one) and the measured features.
 //! **Bounds by projection:** after each step `f` is clamped to
 //! `[focal_bounds_ratio[0], focal_bounds_ratio[1]] x f_hat` and every `rho_i` to
 //! `[1/max_depth, 1/min_depth]` of the [`DegeneracyRule`], so depths stay positive; a
@@ -169,8 +170,8 @@ impl Default for FocalRefinementConfig {
         FocalRefinementConfig {
             n_pc: 10,
             max_iters: 50,
-            step_tolerance: 1e-10,
-            cost_tolerance: 1e-14,
+            step_tolerance: 1e-8,
+            cost_tolerance: 1e-12,
             initial_damping: 1e-4,
             focal_bounds_ratio: [0.5, 1.5],
             min_focal_excitation: 1e-3,
@@ -329,6 +330,8 @@ pub struct FocalRefinement {
     system: Arrowhead<P, Q>,
     active: Vec<ActivePoint>,
     variances: Vec<Option<f64>>,
+    /// Per point: the inverse depth of its last valid estimate, the next solve's start.
+    previous_rho: Vec<Option<f64>>,
     last: SolveReport,
     stats: EstimatorStats,
 }
@@ -350,6 +353,7 @@ impl FocalRefinement {
             system: Arrowhead::new(ctx.n_points),
             active: Vec::with_capacity(ctx.n_points),
             variances: vec![None; ctx.n_points],
+            previous_rho: vec![None; ctx.n_points],
             last: SolveReport::default(),
             stats: EstimatorStats::default(),
         })
@@ -425,7 +429,6 @@ impl FocalRefinement {
             return report;
         }
         let s = joint.s;
-        let prior = joint.prior;
         if free {
             self.focal = s * self.f_hat;
             self.refined = true;
@@ -443,12 +446,9 @@ impl FocalRefinement {
             for pt in &self.active {
                 self.variances[pt.index] = Some(0.0);
             }
-        } else if linearize(&self.window, &self.active, &mut self.system, cfg.n_pc, s, self.f_hat, cfg.kernel())
-            .map(|_| prior.apply(&mut self.system, s))
-            .is_some()
-            && self.system.reduce(0.0).is_ok()
-            && self.system.solve(free).is_ok()
-        {
+        } else if self.system.reduce(0.0).is_ok() && self.system.solve(free).is_ok() {
+            // The equations of the last linearisation (with the prior): at the solution, or
+            // one converged step before it, which first-order variances do not tell apart.
             for (i, pt) in self.active.iter().enumerate() {
                 let z = 1.0 / pt.params[2];
                 self.variances[pt.index] = self
@@ -556,9 +556,11 @@ impl DepthEstimator for FocalRefinement {
                 continue;
             }
             self.stats.attempts += 1;
-            // Warm start: the exact-ls inverse depth at the current f, inside the bounds.
+            // The exact-ls inverse depth at the current f, inside the bounds, judges the
+            // window; the solve starts from the point's previous solution if it has one.
             let (u, excitation) = solve_inverse_depth_with_excitation(&frames[..n_pc], self.focal, *now);
             let rho = if u.is_finite() { u.clamp(rho_lo, rho_hi) } else { rho_lo };
+            let start = self.previous_rho[i].unwrap_or(rho);
             match rule.judge_at(1.0 / rho, excitation.effective(), self.pixel_sigma, self.reference_depths[i]) {
                 Ok(_) => {
                     // Provisional; overwritten after the solve.
@@ -566,8 +568,8 @@ impl DepthEstimator for FocalRefinement {
                     self.active.push(ActivePoint {
                         index: i,
                         measured: *now,
-                        params: [now.x, now.y, rho],
-                        trial: [now.x, now.y, rho],
+                        params: [now.x, now.y, start],
+                        trial: [now.x, now.y, start],
                     });
                 }
                 Err(why) => {
@@ -607,7 +609,10 @@ impl DepthEstimator for FocalRefinement {
                 let (_, excitation) = solve_inverse_depth_with_excitation(frames, self.focal, pt.measured);
                 *slot =
                     match rule.judge_at(z, excitation.effective(), self.pixel_sigma, self.reference_depths[pt.index]) {
-                        Ok(z) => DepthEstimate::Valid { depth: z, variance: self.variances[pt.index] },
+                        Ok(z) => {
+                            self.previous_rho[pt.index] = Some(rho);
+                            DepthEstimate::Valid { depth: z, variance: self.variances[pt.index] }
+                        }
                         Err(why) => {
                             self.stats.count_rejection(why);
                             DepthEstimate::Missing(why)
@@ -628,33 +633,30 @@ impl DepthEstimator for FocalRefinement {
     }
 }
 
-/// The reprojection of a point given by `(X, Y, rho)` in `F_C(t)` into the past image of
-/// `frame` with focal length `f`: `m = R (X/f, Y/f, 1) + rho t`, where `t = -R T` is the
-/// translation of `H_C(tj)/C(t)`. Returns `m` or `None` if the point is behind that camera.
+/// The reprojection of a point given by `(X, Y, rho)` in `F_C(t)`, with `(bx, by) =
+/// (X/f, Y/f)`, into the past image of `frame`: `m = R (bx, by, 1) + rho t`, where
+/// `t = -R T` is the translation of `H_C(tj)/C(t)`. Returns `(m, t)`, or `None` if the
+/// point is behind that camera.
 #[inline(always)]
-fn past_point(frame: &RelativeFrame, x: f64, y: f64, rho: f64, f: f64) -> Option<[f64; 3]> {
+fn past_point(frame: &RelativeFrame, bx: f64, by: f64, rho: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
     let r = &frame.rotation;
-    let tt = &frame.t;
-    let (bx, by) = (x / f, y / f);
-    let mut m = [0.0; 3];
-    for (a, ma) in m.iter_mut().enumerate() {
-        let t_a = -(r[(a, 0)] * tt.x + r[(a, 1)] * tt.y + r[(a, 2)] * tt.z);
-        *ma = r[(a, 0)] * bx + r[(a, 1)] * by + r[(a, 2)] + rho * t_a;
-    }
-    (m[2] > MIN_DEPTH_RATIO && m.iter().all(|v| v.is_finite())).then_some(m)
+    let t = -(r * frame.t);
+    let m = r.column(0) * bx + r.column(1) * by + r.column(2) + t * rho;
+    (m.z > MIN_DEPTH_RATIO && m.iter().all(|v| v.is_finite())).then_some((m, t))
 }
 
 /// The (robust) cost at the active points' `trial` parameters, px^2.
 fn total_cost(window: &FrameWindow, active: &[ActivePoint], n_pc: usize, f: f64, kernel: RobustKernel) -> Option<f64> {
     let mut cost = 0.0;
+    let inv_f = 1.0 / f;
     for pt in active {
         let [x, y, rho] = pt.trial;
         let (r0, r1) = (x - pt.measured.x, y - pt.measured.y);
         cost += kernel.cost_weight(r0 * r0 + r1 * r1).0;
         for frame in &window.relative(pt.index)[..n_pc] {
-            let m = past_point(frame, x, y, rho, f)?;
-            let rx = f * m[0] / m[2] - frame.pixel.x;
-            let ry = f * m[1] / m[2] - frame.pixel.y;
+            let (m, _) = past_point(frame, x * inv_f, y * inv_f, rho)?;
+            let fz = f / m.z;
+            let (rx, ry) = (fz * m.x - frame.pixel.x, fz * m.y - frame.pixel.y);
             cost += kernel.cost_weight(rx * rx + ry * ry).0;
         }
     }
@@ -674,64 +676,64 @@ fn linearize(
     kernel: RobustKernel,
 ) -> Option<f64> {
     let f = s * f_ref;
+    let inv_f = 1.0 / f;
     system.set_len(active.len()).ok()?;
     let (mut cost, mut d, mut gs) = (0.0, 0.0, 0.0);
     for (i, pt) in active.iter().enumerate() {
         let [x, y, rho] = pt.params;
-        let mut a = [[0.0; P]; P];
-        let mut c = [0.0; P];
-        let mut g = [0.0; P];
+        let (bx, by) = (x * inv_f, y * inv_f);
+        let mut a = Matrix3::<f64>::zeros();
+        let mut c = Vector3::<f64>::zeros();
+        let mut g = Vector3::<f64>::zeros();
         // The current image: residual (X - X~, Y - Y~), Jacobian identity in (X, Y).
         let (r0, r1) = (x - pt.measured.x, y - pt.measured.y);
         let (c0, w0) = kernel.cost_weight(r0 * r0 + r1 * r1);
         cost += c0;
-        a[0][0] += w0;
-        a[1][1] += w0;
+        a[(0, 0)] += w0;
+        a[(1, 1)] += w0;
         g[0] += w0 * r0;
         g[1] += w0 * r1;
         for frame in &window.relative(pt.index)[..n_pc] {
-            let m = past_point(frame, x, y, rho, f)?;
+            let (m, t) = past_point(frame, bx, by, rho)?;
             let rot = &frame.rotation;
-            let inv = 1.0 / m[2];
-            let (px, py) = (m[0] * inv, m[1] * inv);
-            let res = [f * px - frame.pixel.x, f * py - frame.pixel.y];
-            let (cr, w) = kernel.cost_weight(res[0] * res[0] + res[1] * res[1]);
+            let inv = 1.0 / m.z;
+            let fz = f * inv;
+            let (px, py) = (m.x * inv, m.y * inv);
+            let (res0, res1) = (f * px - frame.pixel.x, f * py - frame.pixel.y);
+            let (cr, w) = kernel.cost_weight(res0 * res0 + res1 * res1);
             cost += cr;
-            // dm/dX, dm/dY, dm/drho, dm/df.
-            let mut dm = [[0.0; 3]; 4];
-            for a_ in 0..3 {
-                dm[0][a_] = rot[(a_, 0)] / f;
-                dm[1][a_] = rot[(a_, 1)] / f;
-                dm[2][a_] = -(rot[(a_, 0)] * frame.t.x + rot[(a_, 1)] * frame.t.y + rot[(a_, 2)] * frame.t.z);
-                dm[3][a_] = -(rot[(a_, 0)] * x + rot[(a_, 1)] * y) / (f * f);
-            }
-            // Rows of the Jacobian: d(f m_x/m_z) = f/m_z (dm_x - px dm_z), plus m_x/m_z df.
-            let mut jp = [[0.0; P]; 2];
-            let mut js = [0.0; 2];
-            for (k, dmk) in dm.iter().enumerate() {
-                let jx = f * inv * (dmk[0] - px * dmk[2]);
-                let jy = f * inv * (dmk[1] - py * dmk[2]);
-                if k < P {
-                    jp[0][k] = jx;
-                    jp[1][k] = jy;
-                } else {
-                    js[0] = f_ref * (jx + px);
-                    js[1] = f_ref * (jy + py);
+            // Rows of the Jacobian, d(f m_x/m_z) = f/m_z (dm_x - px dm_z), with dm/dX =
+            // R e1 / f, dm/dY = R e2 / f, dm/drho = t; in f (at fixed X, Y) the chain rule
+            // gives -(X d/dX + Y d/dY) / f plus m_x/m_z.
+            let jx = Vector3::new(
+                inv * (rot[(0, 0)] - px * rot[(2, 0)]),
+                inv * (rot[(0, 1)] - px * rot[(2, 1)]),
+                fz * (t.x - px * t.z),
+            );
+            let jy = Vector3::new(
+                inv * (rot[(1, 0)] - py * rot[(2, 0)]),
+                inv * (rot[(1, 1)] - py * rot[(2, 1)]),
+                fz * (t.y - py * t.z),
+            );
+            let jsx = f_ref * (px - inv_f * (x * jx[0] + y * jx[1]));
+            let jsy = f_ref * (py - inv_f * (x * jy[0] + y * jy[1]));
+            let (wx, wy) = (jx * w, jy * w);
+            for k in 0..P {
+                for l in k..P {
+                    a[(k, l)] += wx[k] * jx[l] + wy[k] * jy[l];
                 }
             }
-            for row in 0..2 {
-                for k in 0..P {
-                    for l in 0..P {
-                        a[k][l] += w * jp[row][k] * jp[row][l];
-                    }
-                    c[k] += w * jp[row][k] * js[row];
-                    g[k] += w * jp[row][k] * res[row];
-                }
-                d += w * js[row] * js[row];
-                gs += w * js[row] * res[row];
+            c += wx * jsx + wy * jsy;
+            g += wx * res0 + wy * res1;
+            d += w * (jsx * jsx + jsy * jsy);
+            gs += w * (jsx * res0 + jsy * res1);
+        }
+        for k in 0..P {
+            for l in 0..k {
+                a[(k, l)] = a[(l, k)];
             }
         }
-        system.set_block(i, Matrix3::from_fn(|k, l| a[k][l]), Vector3::from(c), Vector3::from(g));
+        system.set_block(i, a, c, g);
     }
     system.set_shared(Matrix1::new(d), Vector1::new(gs));
     cost.is_finite().then_some(cost)

@@ -56,21 +56,39 @@ pub struct Huber1d {
     events: Vec<(f64, f64, f64)>,
 }
 
+/// The split at `u` as the line `F'(v) = slope v - offset` of `u`'s segment.
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    slope: f64,
+    offset: f64,
+}
+
+impl Segment {
+    fn at(b: &[f64], c: &[f64], delta: f64, u: f64) -> Segment {
+        let (mut slope, mut offset) = (0.0, 0.0);
+        for (bi, ci) in b.iter().zip(c) {
+            let r = bi * u - ci;
+            if r.abs() <= delta {
+                slope += bi * bi;
+                offset += bi * ci;
+            } else {
+                offset -= delta * bi * r.signum();
+            }
+        }
+        Segment { slope, offset }
+    }
+
+    /// The root of the segment's line, if it has a slope.
+    fn root(&self) -> Option<f64> {
+        let v = self.offset / self.slope;
+        (self.slope > 0.0 && v.is_finite()).then_some(v)
+    }
+}
+
 /// The segment step for the split at `u`: the root of `F'` on the segment containing `u`,
 /// if the quadratic set is not empty.
 fn segment_step(b: &[f64], c: &[f64], delta: f64, u: f64) -> Option<f64> {
-    let (mut sbb, mut num) = (0.0, 0.0);
-    for (bi, ci) in b.iter().zip(c) {
-        let r = bi * u - ci;
-        if r.abs() <= delta {
-            sbb += bi * bi;
-            num += bi * ci;
-        } else {
-            num -= delta * bi * r.signum();
-        }
-    }
-    let v = num / sbb;
-    (sbb > 0.0 && v.is_finite()).then_some(v)
+    Segment::at(b, c, delta, u).root()
 }
 
 /// Whether `u` and `v` split the residuals alike (within a relative slack of `1e-9 delta`,
@@ -99,28 +117,58 @@ impl Huber1d {
     }
 
     /// The minimiser of `sum_i rho_delta(b_i u - c_i)`, warm-started from `start`.
+    ///
+    /// Each segment step also gives the sign of `F'` at its starting point, so the steps
+    /// narrow a bracket `(lo, hi)` of the minimiser, and the sweep sorts only the
+    /// breakpoints inside it, starting from `lo`'s segment.
     pub fn solve(&mut self, b: &[f64], c: &[f64], delta: f64, start: Option<f64>) -> Option<HuberSolution> {
         if b.len() != c.len() || !(delta.is_finite() && delta > 0.0) {
             return None;
         }
         let mut newton_steps = 0;
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        let mut lo_segment = None;
         if let Some(mut u) = start.filter(|u| u.is_finite()) {
             while newton_steps < MAX_NEWTON_STEPS {
                 newton_steps += 1;
-                let Some(v) = segment_step(b, c, delta, u) else { break };
+                let seg = Segment::at(b, c, delta, u);
+                if seg.slope * u - seg.offset < 0.0 {
+                    lo = u;
+                    lo_segment = Some(seg);
+                } else {
+                    hi = u;
+                }
+                let Some(v) = seg.root() else { break };
                 if same_split(b, c, delta, u, v) {
                     return Some(HuberSolution { u: v, newton_steps, swept: false });
                 }
-                u = v;
+                // Keep the iterate inside the bracket.
+                u = if v > lo && v < hi {
+                    v
+                } else if lo.is_finite() && hi.is_finite() {
+                    0.5 * (lo + hi)
+                } else {
+                    break;
+                };
             }
         }
-        self.sweep(b, c, delta).map(|u| HuberSolution { u, newton_steps, swept: true })
+        self.sweep(b, c, delta, lo, hi, lo_segment).map(|u| HuberSolution { u, newton_steps, swept: true })
     }
 
-    /// The breakpoint sweep.
-    fn sweep(&mut self, b: &[f64], c: &[f64], delta: f64) -> Option<f64> {
+    /// The breakpoint sweep over `(lo, hi)`, from the line of `lo`'s segment (or from
+    /// `-inf`, where every residual is linear).
+    fn sweep(
+        &mut self,
+        b: &[f64],
+        c: &[f64],
+        delta: f64,
+        lo: f64,
+        hi: f64,
+        lo_segment: Option<Segment>,
+    ) -> Option<f64> {
         self.events.clear();
         let (mut slope, mut offset) = (0.0, 0.0);
+        let mut any = false;
         for (&bi, &ci) in b.iter().zip(c) {
             if !(bi.is_finite() && ci.is_finite()) {
                 return None;
@@ -128,20 +176,30 @@ impl Huber1d {
             if bi == 0.0 {
                 continue;
             }
+            any = true;
             let (e1, e2) = ((ci - delta) / bi, (ci + delta) / bi);
             let ab = bi.abs();
             // Left of both breakpoints the residual is linear with b psi = -delta |b|; it
             // enters the quadratic regime at the first and leaves it at the second.
             offset -= delta * ab;
-            self.events.push((e1.min(e2), bi * bi, -bi * ci + delta * ab));
-            self.events.push((e1.max(e2), -bi * bi, bi * ci + delta * ab));
+            for (e, d_slope, d_offset) in
+                [(e1.min(e2), bi * bi, -bi * ci + delta * ab), (e1.max(e2), -bi * bi, bi * ci + delta * ab)]
+            {
+                if e > lo && e < hi {
+                    self.events.push((e, d_slope, d_offset));
+                }
+            }
         }
-        if self.events.is_empty() {
+        if !any {
             return None;
         }
+        if let Some(seg) = lo_segment {
+            slope = seg.slope;
+            offset = -seg.offset;
+        }
         self.events.sort_unstable_by(|x, y| x.0.total_cmp(&y.0));
-        let mut left = f64::NEG_INFINITY;
-        let mut right = self.events[self.events.len() - 1].0;
+        let mut left = lo;
+        let mut right = hi;
         for &(e, d_slope, d_offset) in &self.events {
             if slope * e + offset >= 0.0 {
                 right = e;
@@ -152,9 +210,14 @@ impl Huber1d {
             left = e;
         }
         // The split is fixed inside (left, right): solve there, exactly.
-        let inside = if left.is_finite() { 0.5 * (left + right) } else { right - 1.0 - right.abs() };
+        let inside = match (left.is_finite(), right.is_finite()) {
+            (true, true) => 0.5 * (left + right),
+            (false, true) => right - 1.0 - right.abs(),
+            (true, false) => left + 1.0 + left.abs(),
+            (false, false) => 0.0,
+        };
         let v = match segment_step(b, c, delta, inside) {
-            Some(v) => v.clamp(left.min(right), right),
+            Some(v) => v.max(left).min(right),
             // Every residual linear on the segment: F' = 0 on all of it.
             None => inside,
         };

@@ -14,7 +14,8 @@
 //! **Termination** ([`Termination`]): converged when the largest relative parameter change
 //! of a step is at most `step_tolerance`, or an accepted step lowers the cost by at most
 //! `cost_tolerance` times the cost, or lowers `sqrt(cost)` (the residual norm) by at most
-//! `norm_tolerance`; `max_iters` trial steps without that; stalled when `lambda` passes
+//! `norm_tolerance` (a rejected step whose cost change is within these tolerances also
+//! converges: only rounding rejected it); `max_iters` trial steps without that; stalled when `lambda` passes
 //! `LAMBDA_MAX` without a decrease; failed when the equations cannot be solved or the cost
 //! is undefined at the starting point. The best point so far is always the current one.
 //!
@@ -261,9 +262,13 @@ impl LevenbergMarquardt {
                 }
                 problem.linearize().is_none().then_some(Termination::SolverFailure)
             }
-            _ => {
-                if rel_step <= cfg.step_tolerance {
-                    // The minimum is reached to tolerance; rounding alone rejected the step.
+            trial => {
+                // At the minimum to tolerance, rounding alone can reject the step: a step as
+                // small as the step tolerance, or a cost change within the cost tolerances.
+                let within = trial.is_some_and(|tc| {
+                    tc - cost <= cfg.cost_tolerance * cost || tc.sqrt() - cost.sqrt() <= cfg.norm_tolerance
+                });
+                if rel_step <= cfg.step_tolerance || within {
                     return Some(Termination::Converged);
                 }
                 self.lambda = (self.lambda * 10.0).max(LAMBDA_MIN);
