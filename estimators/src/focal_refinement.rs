@@ -313,6 +313,8 @@ struct ActivePoint {
     params: [f64; P],
     /// The trial step's parameters.
     trial: [f64; P],
+    /// The `exact-ls` excitation of its window at the focal length the update started with.
+    excitation: f64,
 }
 
 /// Running state of the focal refinement.
@@ -570,6 +572,7 @@ impl DepthEstimator for FocalRefinement {
                         measured: *now,
                         params: [now.x, now.y, start],
                         trial: [now.x, now.y, start],
+                        excitation: excitation.effective(),
                     });
                 }
                 Err(why) => {
@@ -605,19 +608,23 @@ impl DepthEstimator for FocalRefinement {
                     continue;
                 }
                 let z = 1.0 / rho;
-                let frames = &self.window.relative(pt.index)[..n_pc];
-                let (_, excitation) = solve_inverse_depth_with_excitation(frames, self.focal, pt.measured);
-                *slot =
-                    match rule.judge_at(z, excitation.effective(), self.pixel_sigma, self.reference_depths[pt.index]) {
-                        Ok(z) => {
-                            self.previous_rho[pt.index] = Some(rho);
-                            DepthEstimate::Valid { depth: z, variance: self.variances[pt.index] }
-                        }
-                        Err(why) => {
-                            self.stats.count_rejection(why);
-                            DepthEstimate::Missing(why)
-                        }
-                    };
+                // The excitation at the refined f, when the solve moved f.
+                let excitation = if report.focal_free {
+                    let frames = &self.window.relative(pt.index)[..n_pc];
+                    solve_inverse_depth_with_excitation(frames, self.focal, pt.measured).1.effective()
+                } else {
+                    pt.excitation
+                };
+                *slot = match rule.judge_at(z, excitation, self.pixel_sigma, self.reference_depths[pt.index]) {
+                    Ok(z) => {
+                        self.previous_rho[pt.index] = Some(rho);
+                        DepthEstimate::Valid { depth: z, variance: self.variances[pt.index] }
+                    }
+                    Err(why) => {
+                        self.stats.count_rejection(why);
+                        DepthEstimate::Missing(why)
+                    }
+                };
             }
             self.last = report;
         }
