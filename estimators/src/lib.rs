@@ -21,6 +21,7 @@ mod error;
 pub mod exact_ls;
 pub mod focal_refinement;
 pub mod kalman;
+pub mod lsq;
 pub mod paper_eq24;
 pub mod paper_eq24_adaptive;
 pub mod registry;

@@ -185,7 +185,7 @@ struct Trace {
 
 impl Observer for Trace {
     fn observe(&mut self, view: &SampleView<'_>) {
-        if let Some(goal) = self.goal.as_ref().filter(|_| view.sample % self.every == 0) {
+        if let Some(goal) = self.goal.as_ref().filter(|_| view.sample.is_multiple_of(self.every)) {
             self.scratch.clear();
             for ((p, star), &z_star) in view.points.iter().zip(&goal.features).zip(&goal.depths) {
                 let Some(z) = p.depth_in_l else { continue };
