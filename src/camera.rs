@@ -1,7 +1,7 @@
 //! The calibrated pinhole camera (section II.A, eq. 4).
 //!
 //! Image coordinates are in pixels. The workbench works in coordinates centred on the
-//! principal point: `X = f x / z`, `Y = f y / z` (MATH.md), which is what the paper's
+//! principal point: `X = f x / z`, `Y = f y / z` (`vsloss_core::model`), which is what the paper's
 //! equations use. The sensor rectangle, when a size is set, spans `[0, width) x
 //! [0, height)` in raw pixel coordinates `u = X + c_x`, `v = Y + c_y`.
 

@@ -83,7 +83,7 @@ pub enum NoEstimate {
     NotMeasured,
     /// The window does not yet hold enough frames.
     TooFewFrames,
-    /// The motion over the window does not constrain the depth (finding 4 of MATH.md).
+    /// The motion over the window does not constrain the depth (finding 4 of `vsloss_core::model`).
     DegenerateMotion,
     /// The estimator's numerical method failed (singular system, no convergence).
     SolverFailure,

@@ -1,5 +1,5 @@
 //! The feature and depth predictor of section III.A (eqs. 7-10), with eq. 7 corrected
-//! (MATH.md, finding 1): `P(t2) = H_I/C(t2) H_C(t1)/C(t2)^-1 H_I/C(t1)^-1 P(t1)`.
+//! (`vsloss_core::model`, finding 1): `P(t2) = H_I/C(t2) H_C(t1)/C(t2)^-1 H_I/C(t1)^-1 P(t1)`.
 //!
 //! `H^ij` is element `(i, j)` of `H_C(t1)/C(t2)`, and `T = -R^T t` of that matrix
 //! (finding 2). Pixels are centred on the principal point; depths are camera-frame `z`,

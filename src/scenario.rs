@@ -66,7 +66,7 @@ fn default_divergence() -> f64 {
 }
 
 impl Default for Scenario {
-    /// The canonical scenario of MATH.md (the paper's section IV).
+    /// The canonical scenario of `vsloss_core::model` (the paper's section IV).
     fn default() -> Self {
         use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
         Scenario {

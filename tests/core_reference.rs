@@ -1,4 +1,4 @@
-//! MATH.md's reference values for the canonical scenario, noise-free, with the true depth
+//! `vsloss_core::model`'s reference values for the canonical scenario, noise-free, with the true depth
 //! in `L`, plus the predictor and interaction-matrix checks. No estimator is involved.
 
 use nalgebra::{Vector3, Vector6};
@@ -37,7 +37,7 @@ fn close(a: f64, b: f64, tol: f64, what: &str) {
 }
 
 #[test]
-fn sample_zero_matches_math_md() {
+fn sample_zero_matches_the_model_reference() {
     let rec = canonical_run();
     let x = [105.835223, 176.521607, 260.732133, 182.025699];
     let y = [-486.787604, -597.574238, -513.363712, -410.597127];
@@ -57,7 +57,7 @@ fn sample_zero_matches_math_md() {
 }
 
 #[test]
-fn sample_100_and_400_match_math_md() {
+fn samples_100_and_400_match_the_model_reference() {
     let rec = canonical_run();
     let at = |k: usize| rec.rows.iter().filter(move |r| r.sample == k);
     let r100: Vec<_> = at(100).collect();
@@ -82,7 +82,7 @@ fn sample_100_and_400_match_math_md() {
 }
 
 #[test]
-fn desired_features_match_math_md() {
+fn desired_features_match_the_model_reference() {
     let g = Scenario::default().goal().unwrap();
     let expected = [(-100.0, 100.0), (-100.0, -100.0), (100.0, -100.0), (100.0, 100.0)];
     for (p, (x, y)) in g.features.iter().zip(expected) {

@@ -1,4 +1,4 @@
-//! Eqs. 17-18 as predictors affine in the inverse depth `u = 1 / z(t)` (MATH.md,
+//! Eqs. 17-18 as predictors affine in the inverse depth `u = 1 / z(t)` (`vsloss_core::model`,
 //! finding 3), shared by the windowed closed forms.
 //!
 //! For a past frame `t_j` seen from the current one (`H = H_C(tj)/C(t)`, `T = -R^T t`):
@@ -93,7 +93,7 @@ impl Excitation {
 }
 
 /// What a windowed closed form does when the motion over its window barely constrains
-/// the depth (MATH.md, finding 4).
+/// the depth (`vsloss_core::model`, finding 4).
 ///
 /// The excitation of a window is measured by [`Excitation::effective`]: the linear
 /// least-squares estimate of `u = 1/z` has the standard deviation `sigma_px / E` (px noise

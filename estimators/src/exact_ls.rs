@@ -1,7 +1,7 @@
 //! `exact-ls`: the exact minimiser of criterion (19).
 //!
 //! **Method.** Eqs. 17-18 are affine in the inverse depth `u = 1/z(t)`:
-//! `X^(t|t_j) = a_X + b_X u`, `Y^(t|t_j) = a_Y + b_Y u` (MATH.md, finding 3). Criterion
+//! `X^(t|t_j) = a_X + b_X u`, `Y^(t|t_j) = a_Y + b_Y u` (`vsloss_core::model`, finding 3). Criterion
 //! (19) is therefore a linear least-squares problem in `u`, whose minimiser gives
 //! `z = sum_j (b_X^2 + b_Y^2) / sum_j (b_X (X~ - a_X) + b_Y (Y~ - a_Y))`. It differs from
 //! the printed eq. 24 (`paper-eq24`) only under noise, where eq. 24 weights each frame by
@@ -14,7 +14,7 @@
 //! `variances_are_consistent_by_nees` holds it in `[1.0, 1.6]`.
 //!
 //! **Reference.** Criterion (19) and eqs. 14-18 of Durand Petiteville et al.; the closed
-//! form is MATH.md finding 3.
+//! form is `vsloss_core::model`, finding 3.
 //!
 //! **Frames and units.** As `paper-eq24`: centred pixels, `H_C(tj)/C(t)` from odometry,
 //! `T = -R^T t`, `f` the believed focal length in px; the result is the camera-frame `z`

@@ -25,7 +25,7 @@
 //! seed paper's introduction cites Kalman-filter depth estimators as its reference \[12\]
 //! (its reference list is not in the workbench's copy; the classic such study is Matthies,
 //! Kanade, Szeliski, "Kalman filter-based algorithms for estimating depth from image
-//! sequences", IJCV 3(3), 1989). The motion model is the seed paper's eqs. 8-10 (MATH.md,
+//! sequences", IJCV 3(3), 1989). The motion model is the seed paper's eqs. 8-10 (`vsloss_core::model`,
 //! finding 1); the odometry error model is [`vsloss_core::sensors`].
 //!
 //! **Frames and units.** Features in pixels centred on the principal point, converted to
@@ -40,7 +40,7 @@
 //! **Failure modes.** A point never measured: [`NoEstimate::NotMeasured`]. Fewer than
 //! `warmup` updates since (re-)initialisation: [`NoEstimate::TooFewFrames`]. A posterior
 //! relative standard deviation of `z` above `max_relative_std` (no translation yet, or
-//! too little to separate depth from noise; MATH.md finding 4):
+//! too little to separate depth from noise; `vsloss_core::model`, finding 4):
 //! [`NoEstimate::DegenerateMotion`], with the filter still running. A prediction that
 //! puts the point behind the camera, a singular innovation covariance, or a state that is
 //! not finite or has `rho <= 0` after an update: [`NoEstimate::Rejected`], counted in

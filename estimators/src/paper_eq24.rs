@@ -4,14 +4,14 @@
 //! predict the current feature from the past one, the odometry transform
 //! `H_C(tj)/C(t)` and the unknown current depth `z(t)`; criterion (19) sums the squared
 //! differences with the measured feature `(X~(t), Y~(t))`, and setting its derivative
-//! (eq. 23) to zero gives `z^(t|t) = -sum_j Num_j / sum_j Den_j` (eq. 24). As MATH.md
+//! (eq. 23) to zero gives `z^(t|t) = -sum_j Num_j / sum_j Den_j` (eq. 24). As `vsloss_core::model`
 //! (finding 3) shows, eq. 24 is the exact minimiser of (19) with each frame's term
 //! weighted by `alpha1_j`; see `exact-ls` for the unweighted one. Both are exact on
 //! noise-free data.
 //!
 //! **Reference.** Durand Petiteville, Durola, Cadenat, Courdesses, "Management of visual
 //! signal loss during image based visual servoing", section III.B, eqs. 11-24; `H^ij` and
-//! `T` as in MATH.md finding 2.
+//! `T` as in `vsloss_core::model`, finding 2.
 //!
 //! **Frames and units.** Features in pixels centred on the principal point, measured by the
 //! camera at `t` and `t_j`; `H^ij` is element `(i, j)` of `H_C(tj)/C(t)` built from the

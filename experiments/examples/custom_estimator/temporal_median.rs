@@ -1,7 +1,7 @@
 //! `temporal-median`: the median of the last `m` exact least-squares estimates of each
 //! point. An example of a user estimator: one file, one registration call.
 //!
-//! **Method.** Each sample, the exact minimiser of criterion (19) (MATH.md, finding 3;
+//! **Method.** Each sample, the exact minimiser of criterion (19) (`vsloss_core::model`, finding 3;
 //! `vsloss_estimators::exact_ls`) gives a raw depth per point from its last `n_pc` measured
 //! frames; the output is the median of the point's last `m` raw depths, which removes the
 //! isolated spikes of the closed form late in the task at the cost of a lag of about
