@@ -181,6 +181,12 @@ struct Trace {
     depth_in_l: Vec<Vec<f64>>,
     /// `z_L / z_true - 1` per point.
     depth_error: Vec<Vec<f64>>,
+    /// Sum of squared reconstruction errors (predicted against true features) while the
+    /// image is lost, px^2, and their count.
+    loss_sq_error: f64,
+    loss_count: usize,
+    /// Largest `|z_held / z_true - 1|` at the first lost sample.
+    onset_depth_error: Option<f64>,
 }
 
 impl Observer for Trace {
@@ -201,6 +207,22 @@ impl Observer for Trace {
             let mode = if self.scratch.is_empty() { DepthInL::True } else { DepthInL::Estimated };
             let eig = servo_diagnostics(&self.scratch, mode).map(|d| d.eigen_real_min);
             self.goal_eigen.push((view.sample, eig));
+        }
+        if view.image_lost {
+            for p in view.points {
+                if let (Some(cur), Some(truth)) = (p.current, p.true_pixel) {
+                    self.loss_sq_error += (cur.x - truth.x).powi(2) + (cur.y - truth.y).powi(2);
+                    self.loss_count += 1;
+                }
+            }
+            if self.onset_depth_error.is_none() {
+                let worst = view
+                    .points
+                    .iter()
+                    .filter_map(|p| p.held_depth.map(|z| (z / p.true_depth - 1.0).abs()))
+                    .fold(0.0, f64::max);
+                self.onset_depth_error = Some(worst);
+            }
         }
         self.screw_norm.push(view.screw.norm());
         self.depth_in_l.push(view.points.iter().map(|p| p.depth_in_l.unwrap_or(f64::NAN)).collect());
@@ -241,6 +263,10 @@ pub struct RunRow {
     pub depth_inconsistency: f64,
     /// Estimates accepted over the run (all points).
     pub accepted_estimates: u64,
+    /// Largest relative error of a held depth when the loss starts.
+    pub onset_depth_error: Option<f64>,
+    /// RMS reconstruction error over the loss (per coordinate), px.
+    pub loss_reconstruction_rms_px: Option<f64>,
 }
 
 fn spec_for(setting: &Setting, seed: u64) -> Result<CheckedRunSpec, ExperimentError> {
@@ -363,6 +389,9 @@ fn run_one(
             depth_drift,
             depth_inconsistency: if errs.is_empty() { f64::NAN } else { depth_inconsistency },
             accepted_estimates: outcome.valid_estimates,
+            onset_depth_error: trace.onset_depth_error,
+            loss_reconstruction_rms_px: (trace.loss_count > 0)
+                .then(|| (trace.loss_sq_error / (2.0 * trace.loss_count as f64)).sqrt()),
         });
     }
     Ok(rows)
@@ -401,6 +430,10 @@ pub struct StateFractions {
     pub median_time_to_1px_s: Option<f64>,
     /// Median accepted estimates per run.
     pub median_accepted: f64,
+    /// Median largest relative error of a held depth at the loss onset.
+    pub median_onset_depth_error: Option<f64>,
+    /// Median RMS reconstruction error over the loss, px.
+    pub median_reconstruction_px: Option<f64>,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -437,6 +470,8 @@ pub fn fractions(rows: &[RunRow]) -> Vec<StateFractions> {
                 median_final_error_px: median(sel.iter().map(|r| r.final_error_px).collect()).unwrap_or(f64::NAN),
                 median_time_to_1px_s: median(sel.iter().filter_map(|r| r.time_to_1px_s).collect()),
                 median_accepted: median(sel.iter().map(|r| r.accepted_estimates as f64).collect()).unwrap_or(f64::NAN),
+                median_onset_depth_error: median(sel.iter().filter_map(|r| r.onset_depth_error).collect()),
+                median_reconstruction_px: median(sel.iter().filter_map(|r| r.loss_reconstruction_rms_px).collect()),
             }
         })
         .collect()
@@ -445,13 +480,13 @@ pub fn fractions(rows: &[RunRow]) -> Vec<StateFractions> {
 /// The markdown table of [`fractions`], with the settings' labels.
 pub fn fractions_markdown(fractions: &[StateFractions], settings: &[Setting]) -> String {
     let mut out = String::from(
-        "| setting | horizon | success | unstable | slow | equilibrium | drift | other | median final error (px) | median time to 1 px (s) | median accepted estimates |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| setting | horizon | success | unstable | slow | equilibrium | drift | other | median final error (px) | median time to 1 px (s) | median accepted estimates | median depth error at loss onset | median reconstruction RMS (px) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for f in fractions {
         let label = settings.iter().find(|s| s.name == f.setting).map_or(f.setting, |s| s.label);
         let pct = |c: usize| format!("{:.0} %", 100.0 * c as f64 / f.runs.max(1) as f64);
         out.push_str(&format!(
-            "| {label} | {} s | {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} |\n",
+            "| {label} | {} s | {} | {} | {} | {} | {} | {} | {:.3} | {} | {:.0} | {} | {} |\n",
             f.horizon_s,
             pct(f.counts[0]),
             pct(f.counts[1]),
@@ -462,6 +497,8 @@ pub fn fractions_markdown(fractions: &[StateFractions], settings: &[Setting]) ->
             f.median_final_error_px,
             f.median_time_to_1px_s.map_or_else(|| "-".to_string(), |t| format!("{t:.2}")),
             f.median_accepted,
+            f.median_onset_depth_error.map_or_else(|| "-".to_string(), |e| format!("{:.1} %", 100.0 * e)),
+            f.median_reconstruction_px.map_or_else(|| "-".to_string(), |e| format!("{e:.2}")),
         ));
     }
     out
