@@ -1,5 +1,5 @@
 //! Experiment definitions: TOML files with a `[base]` case, `[[case]]` overrides, an
-//! optional `[grid]` and `[[figure]]` specs.
+//! optional `[grid]` or `[[estimator]]` axis, and `[[figure]]` specs.
 //!
 //! Every error names the file, the line and column, the key and the reason. Loading is
 //! pure: nothing is written until the whole file is valid.
@@ -27,6 +27,10 @@
 //! [grid]                     # optional: every case crossed with every grid point
 //! "sensors.pixel_sigma" = [0.5, 1.0, 2.0]
 //! ```
+//!
+//! Instead of a grid, `[[estimator]]` entries give an estimator axis: every case (then a
+//! scenario) is crossed with every named estimator that does not skip it (see
+//! [`AxisCoords`]). Files without `[[estimator]]` are read as before.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -136,6 +140,9 @@ pub struct Case {
     pub estimator: EstimatorSpec,
     /// Grid coordinates of the case, `(axis, value)`, in grid order.
     pub grid: Vec<(String, String)>,
+    /// Where the case sits on the scenario x estimator axes, when the file has an
+    /// `[[estimator]]` axis.
+    pub axis: Option<AxisCoords>,
     /// The case's merged configuration, canonical TOML (for hashing and manifests).
     pub canonical: String,
 }
@@ -189,6 +196,8 @@ struct ExperimentFile {
     base: toml::Table,
     #[serde(default)]
     case: Vec<toml::Table>,
+    #[serde(default)]
+    estimator: Vec<EstimatorEntry>,
     #[serde(default)]
     grid: Option<toml::Table>,
     #[serde(default)]
@@ -455,7 +464,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
         }
     };
     let loc = Locator { file: path, text, doc };
-    let file: ExperimentFile = toml::from_str(text).map_err(|e| {
+    let mut file: ExperimentFile = toml::from_str(text).map_err(|e| {
         let (mut k, message) = split_toml_error(&e);
         if k.is_empty() {
             k = e.span().and_then(|s| loc.key_at(s.start)).unwrap_or_default();
@@ -517,6 +526,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
     } else {
         file.case.iter().cloned().enumerate().map(|(i, t)| (Some(i), t)).collect()
     };
+    let (case_tables, axis_coords) = cross_estimator_axis(&mut file, &loc, case_tables)?;
 
     let mut cases = Vec::new();
     let n_grid = axes
@@ -537,6 +547,11 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
             }
             coords.reverse();
             cases.push(build_case(&file, &loc, *ci, table, &coords, registry)?);
+        }
+    }
+    if let Some(axis) = axis_coords {
+        for (case, coords) in cases.iter_mut().zip(axis) {
+            case.axis = Some(coords);
         }
     }
     let mut seen = BTreeMap::new();
@@ -713,8 +728,153 @@ fn build_case(
         spec,
         estimator: EstimatorSpec { name: est_name, params },
         grid,
+        axis: None,
         canonical: format!("runs = {runs}\n{canonical}"),
     })
+}
+
+// ----- The estimator axis: scenario cases x named estimators -----
+
+/// A named estimator on the estimator axis (`[[estimator]]`), crossed with every
+/// `[[case]]`, which then describes a scenario.
+///
+/// ```toml
+/// [[case]]                     # a scenario; its `estimator` table holds case parameters
+/// name = "c1"
+/// estimator = { n_pc = 10 }
+///
+/// [[estimator]]
+/// name = "argmin-eq19"         # the value on the axis: legends, tables, case names
+/// estimator = { name = "argmin-ls", criterion = "eq19" }
+///
+/// [[estimator]]
+/// name = "kalman"
+/// estimator = { name = "kalman" }
+/// case_params = false          # takes none of the cases' estimator parameters
+/// skip = ["c1"]                # scenarios this estimator does not run
+/// runs = 20                    # optional: its own run count (runs 0..20) for every case
+/// ```
+///
+/// The crossed case is named `<case>-<estimator>` and labelled with the estimator's name.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EstimatorEntry {
+    name: String,
+    estimator: toml::Table,
+    #[serde(default = "default_case_params")]
+    case_params: bool,
+    #[serde(default)]
+    skip: Vec<String>,
+    #[serde(default)]
+    runs: Option<usize>,
+}
+
+fn default_case_params() -> bool {
+    true
+}
+
+/// A case's coordinates on the scenario x estimator axes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AxisCoords {
+    /// The scenario: the `[[case]]`'s name.
+    pub scenario: String,
+    /// The scenario's label.
+    pub scenario_label: String,
+    /// The named estimator.
+    pub estimator: String,
+}
+
+/// Crosses the cases with the `[[estimator]]` axis, if there is one: each case table
+/// becomes one table per estimator that does not skip it. `[base.estimator]` and the cases'
+/// `estimator` tables are case parameters, given to the estimators with `case_params`.
+#[allow(clippy::type_complexity)]
+fn cross_estimator_axis(
+    file: &mut ExperimentFile,
+    loc: &Locator<'_>,
+    case_tables: Vec<(Option<usize>, toml::Table)>,
+) -> Result<(Vec<(Option<usize>, toml::Table)>, Option<Vec<AxisCoords>>), ConfigError> {
+    if file.estimator.is_empty() {
+        return Ok((case_tables, None));
+    }
+    let entry_err = |j: usize, k: &str, reason: String| {
+        loc.error(&[vec![key("estimator"), PathSeg::Index(j)]], &format!("estimator[{j}]"), k, reason)
+    };
+    if file.case.is_empty() {
+        return Err(entry_err(0, "", "an [[estimator]] axis needs [[case]]s (scenarios) to cross with".into()));
+    }
+    if file.grid.is_some() {
+        return Err(entry_err(0, "", "an [[estimator]] axis cannot be combined with [grid]".into()));
+    }
+    let scenario_names: Vec<String> = case_tables
+        .iter()
+        .map(|(_, t)| t.get("name").and_then(|v| v.as_str()).unwrap_or_default().to_string())
+        .collect();
+    let mut seen = BTreeMap::new();
+    for (j, e) in file.estimator.iter().enumerate() {
+        if e.name.is_empty() || e.name.contains(char::is_whitespace) {
+            return Err(entry_err(j, "name", format!("must be non-empty without spaces, got `{}`", e.name)));
+        }
+        if let Some(i) = seen.insert(e.name.clone(), j) {
+            return Err(entry_err(j, "name", format!("`{}` is used twice (estimators {i} and {j})", e.name)));
+        }
+        if !e.estimator.get("name").is_some_and(|v| v.is_str()) {
+            return Err(entry_err(
+                j,
+                "estimator",
+                "needs `name`: the registered estimator (see `vsloss list`) and its own parameters".into(),
+            ));
+        }
+        if let Some(s) = e.skip.iter().find(|s| !scenario_names.contains(s)) {
+            return Err(entry_err(j, "skip", format!("no case named `{s}`; cases: {}", scenario_names.join(", "))));
+        }
+    }
+    let base_params = file.base.remove("estimator").and_then(|v| v.as_table().cloned()).unwrap_or_default();
+    let mut tables = Vec::new();
+    let mut coords = Vec::new();
+    for ((ci, table), scenario) in case_tables.into_iter().zip(scenario_names) {
+        let mut scenario_table = table;
+        let case_params = match scenario_table.remove("estimator") {
+            Some(toml::Value::Table(t)) => t,
+            Some(_) => {
+                let i = ci.unwrap_or(0);
+                return Err(loc.error(
+                    &[vec![key("case"), PathSeg::Index(i)]],
+                    &format!("case[{i}]"),
+                    "estimator",
+                    "must be a table of case parameters for the estimator axis",
+                ));
+            }
+            None => toml::Table::new(),
+        };
+        let scenario_label = match scenario_table.remove("label") {
+            Some(toml::Value::String(s)) => s,
+            _ => scenario.clone(),
+        };
+        for e in file.estimator.iter().filter(|e| !e.skip.contains(&scenario)) {
+            let mut params = if e.case_params {
+                let mut p = base_params.clone();
+                deep_merge(&mut p, &case_params);
+                p
+            } else {
+                toml::Table::new()
+            };
+            deep_merge(&mut params, &e.estimator);
+            let mut t = scenario_table.clone();
+            t.insert("name".into(), toml::Value::String(format!("{scenario}-{}", e.name)));
+            t.insert("label".into(), toml::Value::String(e.name.clone()));
+            t.insert("estimator".into(), toml::Value::Table(params));
+            if let Some(runs) = e.runs {
+                t.insert("runs".into(), toml::Value::Integer(runs.min(MAX_RUNS) as i64));
+            }
+            tables.push((ci, t));
+            coords.push(AxisCoords {
+                scenario: scenario.clone(),
+                scenario_label: scenario_label.clone(),
+                estimator: e.name.clone(),
+            });
+        }
+    }
+    Ok((tables, Some(coords)))
 }
 
 /// The estimator parameter that a serde type or value error is about: the only one whose
@@ -760,6 +920,44 @@ mod tests {
     }
 
     const MIN: &str = "name = \"t\"\n[base.estimator]\nname = \"paper-eq24\"\n";
+
+    const AXIS: &str = "name = \"t\"\n[base.estimator]\nn_pc = 10\n\
+        [[case]]\nname = \"a\"\nlabel = \"scenario a\"\n\
+        [[case]]\nname = \"b\"\nestimator = { n_pc = 25 }\nsensors = { pixel_sigma = 1.0 }\n\
+        [[estimator]]\nname = \"eq24\"\nestimator = { name = \"paper-eq24\" }\n\
+        [[estimator]]\nname = \"kf\"\nestimator = { name = \"kalman\" }\ncase_params = false\nskip = [\"a\"]\n";
+
+    #[test]
+    fn estimator_axis_crosses_cases_with_named_estimators() {
+        let e = p(AXIS).unwrap();
+        let names: Vec<&str> = e.cases.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["a-eq24", "b-eq24", "b-kf"]);
+        let n_pc = |i: usize| e.cases[i].estimator.params.get("n_pc").and_then(|v| v.as_integer());
+        assert_eq!((n_pc(0), n_pc(1), n_pc(2)), (Some(10), Some(25), None));
+        assert_eq!(e.cases[2].estimator.name, "kalman");
+        assert_eq!(e.cases[2].spec.sensors.pixel_sigma, 1.0);
+        let ax = e.cases[0].axis.as_ref().unwrap();
+        assert_eq!(
+            (ax.scenario.as_str(), ax.scenario_label.as_str(), ax.estimator.as_str()),
+            ("a", "scenario a", "eq24")
+        );
+        assert_eq!(e.cases[2].label, "kf");
+        assert!(p(MIN).unwrap().cases[0].axis.is_none());
+    }
+
+    #[test]
+    fn estimator_axis_errors_name_the_entry() {
+        let err = p(&AXIS.replace("skip = [\"a\"]", "skip = [\"zz\"]")).unwrap_err();
+        assert_eq!(err.key, "estimator[1].skip");
+        assert!(err.reason.contains("zz") && err.reason.contains("a, b"), "{err}");
+        let err = p(&AXIS.replace("name = \"kf\"", "name = \"eq24\"")).unwrap_err();
+        assert_eq!(err.key, "estimator[1].name");
+        let err = p(&AXIS.replace("case_params = false\n", "")).unwrap_err();
+        assert!(err.key.ends_with("estimator.n_pc"), "{err}");
+        let err =
+            p(&AXIS.replace("estimator = { name = \"kalman\" }", "estimator = { kind = \"kalman\" }")).unwrap_err();
+        assert_eq!(err.key, "estimator[1].estimator");
+    }
 
     #[test]
     fn minimal_file_gives_the_canonical_case() {
