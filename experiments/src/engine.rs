@@ -67,11 +67,54 @@ pub struct RunMetrics {
     /// Samples at which fewer than three points were available and the camera held still.
     #[serde(default)]
     pub held_still_samples: u64,
+    /// The summary point's score in the RMSE window, on its valid estimates.
+    #[serde(default)]
+    pub estimate_score: RunScore,
+    /// The same on the depth Algorithm 1 holds, which every estimator has at every sample
+    /// once it has an estimate (the comparison scores loss cases on it).
+    #[serde(default)]
+    pub held_score: RunScore,
+    /// Point-samples the estimator rejected as out of range or as outliers
+    /// ([`NoEstimate::Rejected`]), a part of `missing`.
+    #[serde(default)]
+    pub out_of_range: u64,
     /// The estimator's counters.
     pub estimator: EstimatorStats,
     /// Median wall time of one `update` call, ns. Timing: excluded from the determinism
     /// guarantee and written to its own file.
     pub median_update_ns: u64,
+}
+
+/// One run's errors `z_hat - z` of the summarised point(s) inside the RMSE window.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RunScore {
+    /// Errors scored.
+    pub n: u64,
+    /// Sum of their squares, m^2.
+    pub sum_sq_m2: f64,
+    /// Median of their absolute values, m.
+    pub median_abs_m: Option<f64>,
+}
+
+impl RunScore {
+    fn from_errors(errors: &mut [f64]) -> Self {
+        let sum_sq_m2 = errors.iter().map(|e| e * e).sum();
+        errors.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+        let n = errors.len();
+        let median_abs_m = (n > 0).then(|| {
+            if n % 2 == 1 {
+                errors[n / 2].abs()
+            } else {
+                0.5 * (errors[n / 2 - 1].abs() + errors[n / 2].abs())
+            }
+        });
+        RunScore { n: n as u64, sum_sq_m2, median_abs_m }
+    }
+
+    /// The run's root mean square error, m.
+    pub fn rmse_m(&self) -> Option<f64> {
+        (self.n > 0).then(|| (self.sum_sq_m2 / self.n as f64).sqrt())
+    }
 }
 
 /// One block of runs of one case.
@@ -155,9 +198,12 @@ struct BlockObserver<'a> {
     converged_since: Vec<Option<f64>>,
     any_valid: Vec<bool>,
     last_held_error: Vec<Option<f64>>,
+    window_errors: Vec<f64>,
+    held_window_errors: Vec<f64>,
     valid: u64,
     missing: u64,
     invalid: u64,
+    out_of_range: u64,
 }
 
 impl BlockObserver<'_> {
@@ -196,6 +242,7 @@ impl Observer for BlockObserver<'_> {
                     }
                     if summarised && in_window {
                         self.window_error.push(e);
+                        self.window_errors.push(e);
                     }
                 }
                 DepthEstimate::Missing(NoEstimate::Invalid) => {
@@ -203,11 +250,18 @@ impl Observer for BlockObserver<'_> {
                     self.invalid += 1;
                 }
                 DepthEstimate::Missing(NoEstimate::NotMeasured | NoEstimate::TooFewFrames) => {}
+                DepthEstimate::Missing(NoEstimate::Rejected) => {
+                    self.missing += 1;
+                    self.out_of_range += 1;
+                }
                 DepthEstimate::Missing(_) => self.missing += 1,
             }
             self.last_held_error[i] = p.held_depth.map(|z| (z - p.true_depth).abs());
             if let Some(z) = p.held_depth {
                 s.held_error.push(z - p.true_depth);
+                if summarised && in_window {
+                    self.held_window_errors.push(z - p.true_depth);
+                }
             }
             if p.source == FeatureSource::Predicted {
                 if let (Some(pred), Some(truth)) = (p.predicted, p.true_pixel) {
@@ -241,9 +295,12 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
             converged_since: vec![None; n_points],
             any_valid: vec![false; n_points],
             last_held_error: vec![None; n_points],
+            window_errors: Vec::with_capacity(n_samples),
+            held_window_errors: Vec::with_capacity(n_samples),
             valid: 0,
             missing: 0,
             invalid: 0,
+            out_of_range: 0,
         };
         let outcome = simulate(&spec, &mut timed, &mut obs)
             .map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
@@ -275,6 +332,9 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
             valid: obs.valid,
             missing: obs.missing,
             invalid: obs.invalid,
+            estimate_score: RunScore::from_errors(&mut obs.window_errors),
+            held_score: RunScore::from_errors(&mut obs.held_window_errors),
+            out_of_range: obs.out_of_range,
             never_estimated: outcome.never_estimated(),
             held_still_samples: outcome.held_still_samples,
             estimator: outcome.estimator,

@@ -35,7 +35,6 @@ pub use line::{render_line_chart, LineChart, Series};
 pub use trajectory3d::{render_trajectory3d_chart, CameraPose, Path3d, Trajectory3dChart};
 
 use plotters::coord::Shift;
-use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -260,6 +259,73 @@ fn resolve_color(c: SeriesColor) -> RGBColor {
 
 fn stroke_width(style: &SeriesStyle) -> u32 {
     style.width.clamp(1, 8)
+}
+
+/// Added to a stroke width drawn through plotters to mark its dash pattern; [`tidy_svg`]
+/// turns the mark into `stroke-dasharray` (plotters itself draws every dash as its own
+/// element). Real widths are at most 8, so a mark cannot be mistaken for a width.
+const DASH_MARK: u32 = 100;
+const DOT_MARK: u32 = 200;
+
+/// The dash pattern of a line, as `stroke-dasharray`.
+fn dasharray(pattern: LinePattern) -> Option<&'static str> {
+    match pattern {
+        LinePattern::Solid => None,
+        LinePattern::Dashed => Some("9 5"),
+        LinePattern::Dotted => Some("2 4"),
+    }
+}
+
+/// The plotters stroke of a series, its dash pattern marked in the width.
+fn series_stroke(style: &SeriesStyle) -> ShapeStyle {
+    let mark = match style.pattern {
+        LinePattern::Solid => 0,
+        LinePattern::Dashed => DASH_MARK,
+        LinePattern::Dotted => DOT_MARK,
+    };
+    resolve_color(style.color).stroke_width(stroke_width(style) + mark)
+}
+
+/// Finishes plotters' SVG: dash marks become `stroke-dasharray`, the default
+/// `opacity="1"` goes (ImageMagick fills a `fill="none"` shape black when an `opacity`
+/// follows it, so an unfilled shape's opacity is written as `stroke-opacity`), font sizes
+/// get one decimal, and `overlay` (data paths with sub-pixel coordinates) goes on top.
+fn tidy_svg(svg: &str, overlay: &str) -> String {
+    let mut out = String::with_capacity(svg.len() + overlay.len());
+    for line in svg.lines() {
+        if line == "</svg>" {
+            out.push_str(overlay);
+        }
+        let mut l = line.replace(" opacity=\"1\"", "");
+        if l.contains("fill=\"none\"") {
+            l = l.replace(" opacity=\"", " stroke-opacity=\"");
+        }
+        if let Some(i) = l.find(" stroke-width=\"") {
+            let start = i + " stroke-width=\"".len();
+            if let Some(len) = l[start..].find('"') {
+                if let Ok(w) = l[start..start + len].parse::<u32>() {
+                    let (w, dash) = match w {
+                        w if w >= DOT_MARK => (w - DOT_MARK, dasharray(LinePattern::Dotted)),
+                        w if w >= DASH_MARK => (w - DASH_MARK, dasharray(LinePattern::Dashed)),
+                        w => (w, None),
+                    };
+                    let extra = dash.map_or(String::new(), |d| format!(" stroke-dasharray=\"{d}\""));
+                    l = format!("{}{w}\"{extra}{}", &l[..start], &l[start + len + 1..]);
+                }
+            }
+        }
+        if let Some(i) = l.find(" font-size=\"") {
+            let start = i + " font-size=\"".len();
+            if let Some(len) = l[start..].find('"') {
+                if let Ok(v) = l[start..start + len].parse::<f64>() {
+                    l = format!("{}{v:.1}{}", &l[..start], &l[start + len..]);
+                }
+            }
+        }
+        out.push_str(&l);
+        out.push('\n');
+    }
+    out
 }
 
 fn text_style(size: f64, color: RGBColor) -> TextStyle<'static> {
@@ -875,14 +941,7 @@ fn draw_swatch(root: &Area, swatch: Swatch, (x0, x1): (i32, i32), cy: i32, chart
 
 /// Line in backend pixels with the series' pattern (used for legend samples).
 fn draw_pixel_line(root: &Area, pts: &[(i32, i32)], style: &SeriesStyle, chart: &str) -> Result<(), FigureError> {
-    let shape = resolve_color(style.color).stroke_width(stroke_width(style));
-    let err = draw_err(chart);
-    match style.pattern {
-        LinePattern::Solid => root.draw(&PathElement::new(pts.to_vec(), shape)),
-        LinePattern::Dashed => root.draw(&DashedPathElement::new(pts.iter().copied(), 9, 5, shape)),
-        LinePattern::Dotted => root.draw(&DashedPathElement::new(pts.iter().copied(), 2, 4, shape)),
-    }
-    .map_err(err)
+    root.draw(&PathElement::new(pts.to_vec(), series_stroke(style))).map_err(draw_err(chart))
 }
 
 /// Draws a marker centred at a pixel position.
@@ -1086,30 +1145,58 @@ fn finish_chart2d(
     root.present().map_err(draw_err(chart))
 }
 
-/// Draws a clipped polyline (data coordinates) in the given style, plus its markers. Runs
-/// that reduce to a single point are drawn as a dot so isolated samples stay visible.
+/// Draws a clipped polyline (data coordinates) in the given style, plus its markers. The
+/// line goes into `overlay` as an SVG path with coordinates to 0.1 px (plotters rounds to
+/// whole pixels, which zig-zags when zoomed). Runs that reduce to a single point are drawn
+/// as a dot so isolated samples stay visible.
 fn draw_data_polyline(
     chart_ctx: &mut ChartContext<'_, SVGBackend<'_>, Coord2d>,
     points: &[(f64, f64)],
     style: &SeriesStyle,
     clip: &ClipRect,
+    overlay: &mut String,
     chart: &str,
 ) -> Result<(), FigureError> {
+    use std::fmt::Write as _;
     let err = draw_err(chart);
     let color = resolve_color(style.color);
-    let shape = color.stroke_width(stroke_width(style));
+    // The same map as `TickedAxis::map` on plotters' pixel range, without rounding.
+    let (xr, yr) = chart_ctx.plotting_area().get_pixel_range();
+    let (xs, ys) = {
+        let spec = chart_ctx.plotting_area().as_coord_spec();
+        (spec.x_spec().span, spec.y_spec().span)
+    };
+    let (x0, x1) = (xr.start as f64, (xr.end - 1) as f64);
+    let (y0, y1) = ((yr.end - 1) as f64, yr.start as f64);
+    let to_px =
+        |(x, y): (f64, f64)| (x0 + (x - xs.lo) / xs.width() * (x1 - x0), y0 + (y - ys.lo) / ys.width() * (y1 - y0));
     for run in clip_polyline(points, clip) {
         if run.len() == 1 {
             let r = 1 + stroke_width(style);
             chart_ctx.draw_series(std::iter::once(Circle::new(run[0], r, color.filled()))).map_err(&err)?;
             continue;
         }
-        match style.pattern {
-            LinePattern::Solid => chart_ctx.draw_series(LineSeries::new(run.iter().copied(), shape)),
-            LinePattern::Dashed => chart_ctx.draw_series(DashedLineSeries::new(run.iter().copied(), 9, 5, shape)),
-            LinePattern::Dotted => chart_ctx.draw_series(DashedLineSeries::new(run.iter().copied(), 2, 4, shape)),
+        overlay.push_str("<path d=\"");
+        let mut last = None;
+        for (k, p) in run.iter().enumerate() {
+            let (px, py) = to_px(*p);
+            let cell = ((px * 10.0).round() as i64, (py * 10.0).round() as i64);
+            if last == Some(cell) {
+                continue;
+            }
+            last = Some(cell);
+            let _ = write!(overlay, "{}{:.1},{:.1}", if k == 0 { "M" } else { " L" }, px, py);
         }
-        .map_err(&err)?;
+        let RGBColor(r, g, b) = color;
+        let _ = write!(
+            overlay,
+            "\" fill=\"none\" stroke=\"#{r:02X}{g:02X}{b:02X}\" stroke-width=\"{}\" stroke-linejoin=\"round\"",
+            stroke_width(style)
+        );
+        if let Some(d) = dasharray(style.pattern) {
+            let _ = write!(overlay, " stroke-dasharray=\"{d}\"");
+        }
+        overlay.push_str("/>\n");
     }
     if let Some(marker) = style.marker {
         let every = style.marker_every.max(1);

@@ -2,11 +2,12 @@
 //!
 //! The `vsloss` program's library: experiment files ([`config`]), the Monte-Carlo engine
 //! ([`engine`], [`stats`]), outputs ([`output`]) and figures ([`figures`],
-//! [`figspec`]), the paper's reproduction and claims ([`reproduce`]), and the experiment pipeline
+//! [`figspec`]), the paper's reproduction and claims ([`reproduce`]), the estimator comparison ([`comparison`]), and the experiment pipeline
 //! ([`pipeline`], [`render`]).
 
 #![warn(missing_docs)]
 
+pub mod comparison;
 pub mod config;
 pub mod engine;
 pub mod error;

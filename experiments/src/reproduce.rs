@@ -48,7 +48,7 @@ pub fn reproduce(
         ));
         if exp.name == "compare" {
             let path = figures.join("compare.md");
-            write_atomic(&path, comparison_table(exp, &output.reports).as_bytes())?;
+            write_atomic(&path, crate::comparison::comparison_table(exp, &output.reports).as_bytes())?;
             log.push(format!("wrote {}", path.display()));
         }
         if exp.name == "paper" {
@@ -114,12 +114,59 @@ fn records<'a>(
     records.iter().find(|(j, _)| *j == i).map(|(_, r)| r).ok_or_else(missing)
 }
 
-fn verdict(ok: bool) -> &'static str {
-    if ok {
-        "supported"
-    } else {
-        "**not supported**"
+/// A claim's verdict under its stated criterion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every part of the criterion holds.
+    Supported,
+    /// Some parts hold, others do not: the measurement is mixed.
+    Partly,
+    /// No part holds.
+    NotSupported,
+}
+
+impl Verdict {
+    /// The verdict's words, as written in `claims.md` and the README.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Supported => "supported",
+            Verdict::Partly => "partly",
+            Verdict::NotSupported => "not supported",
+        }
     }
+
+    /// From how many of the criterion's parts hold.
+    fn of(held: usize, parts: usize) -> Self {
+        match held {
+            0 => Verdict::NotSupported,
+            h if h >= parts => Verdict::Supported,
+            _ => Verdict::Partly,
+        }
+    }
+}
+
+/// The verdicts of a `claims.md` table, in claim order: its last column.
+pub fn verdicts_of_claims(md: &str) -> Vec<String> {
+    md.lines()
+        .filter(|l| l.starts_with("| ") && l.split('|').nth(1).is_some_and(|c| c.trim().parse::<usize>().is_ok()))
+        .filter_map(|l| l.trim_end().trim_end_matches('|').rsplit('|').next().map(|v| v.trim().to_string()))
+        .collect()
+}
+
+/// The verdicts of the README's claims summary, in claim order: the words after the last
+/// `: ` of each numbered item's bold lead, `N. **claim: verdict.**`.
+pub fn verdicts_of_readme(readme: &str) -> Vec<String> {
+    let Some(start) = readme.find("<!-- claims-summary -->") else { return Vec::new() };
+    let end = readme[start..].find("<!-- /claims-summary -->").map_or(readme.len(), |e| start + e);
+    readme[start..end]
+        .lines()
+        .filter_map(|l| {
+            let (num, rest) = l.split_once(". **")?;
+            num.trim().parse::<usize>().ok()?;
+            let lead = rest.split_once("**")?.0;
+            Some(lead.rsplit_once(": ")?.1.trim_end_matches('.').to_string())
+        })
+        .collect()
 }
 
 /// The claims of section IV, with the numbers measured here.
@@ -139,7 +186,8 @@ pub fn claims(
         exp.cases.iter().map(|c| c.runs).max().unwrap_or(0),
         100.0 * engine::CONVERGENCE_TOLERANCE
     );
-    let _ = writeln!(md, "| # | claim (paper, section IV) | measured here | verdict |\n|---|---|---|---|");
+    let _ =
+        writeln!(md, "| # | claim (paper, section IV) | measured here | criterion | verdict |\n|---|---|---|---|---|");
 
     // 1. Noise-free: immediate and exact.
     let nf = records(exp, recorded, "noise-free")?;
@@ -164,20 +212,22 @@ pub fn claims(
     let _ = writeln!(
         md,
         "| 1 | Without noise the depth is immediately and perfectly estimated (Fig. 4(b)). | first estimate at t = {} s (k = n_pc = {n_pc}); \
-         {valid} of {expected_valid} point-samples after it have an estimate; worst error {:.1e} m. | {} |",
+         {valid} of {expected_valid} point-samples after it have an estimate; worst error {:.1e} m. | \
+         every point-sample from k = n_pc on has an estimate, and the worst error is under 1e-6 m | {} |",
         first_valid.map_or("n/a".into(), |t| format!("{t:.2}")),
         worst,
-        verdict(worst < 1e-6 && valid == expected_valid)
+        Verdict::of((worst < 1e-6) as usize + (valid == expected_valid) as usize, 2).as_str()
     );
 
     // 2. Convergence in every noisy case.
     let mut cells = Vec::new();
-    let mut all_ok = true;
+    let (mut medians_ok, mut runs_ok) = (true, true);
     for name in ["case1", "case2", "case3", "case4", "case5", "case6"] {
         let r = report(reports, name)?;
         let mean = window_bias(r, 0, 2.5, 10.0);
         let median = window_median_bias(r, 0, 2.5, 10.0);
-        all_ok &= median.is_some_and(|b| b.abs() < 0.05);
+        medians_ok &= median.is_some_and(|b| b.abs() < 0.05);
+        runs_ok &= 2 * r.summary.converged_runs >= r.summary.runs;
         cells.push(format!(
             "{}: over [2.5, 10] s the relative error of the mean estimate is {}, of the median {}; \
              {}/{} runs stay within 5 % until the end (median from {} s)",
@@ -191,9 +241,11 @@ pub fn claims(
     }
     let _ = writeln!(
         md,
-        "| 2 | In every noisy case the estimator converges towards the real depth (Fig. 4(c), 4(d)). Judged on the median over runs (within 5 %); the mean is shown because Fig. 4(c) plots it. | {} | {} |",
+        "| 2 | In every noisy case the estimator converges towards the real depth (Fig. 4(c), 4(d)). | {} | \
+         (a) in every case the median over runs is within 5 % over [2.5, 10] s (the mean is shown because Fig. 4(c) \
+         plots it); (b) in every case at least half of the runs stay within 5 % until the end | {} |",
         cells.join("<br>"),
-        verdict(all_ok)
+        Verdict::of(medians_ok as usize + runs_ok as usize, 2).as_str()
     );
 
     // 3. Small n_pc worse at the end.
@@ -211,21 +263,33 @@ pub fn claims(
     }
     let _ = writeln!(
         md,
-        "| 3 | A too small n_pc is less efficient at the end of the IBVS, where the camera barely moves. | {} | {} |",
+        "| 3 | A too small n_pc is less efficient at the end of the IBVS, where the camera barely moves. | {} | \
+         at both noise levels the RMS error over [15, 20] s is larger with n_pc = 10 than with n_pc = 50 | {} |",
         cells.join("<br>"),
-        verdict(ok3)
+        Verdict::of(ok3 as usize, 1).as_str()
     );
 
-    // 4. Focal error: faster convergence, negligible bias.
+    // 4. Focal error: faster convergence, negligible bias. "Faster" compares convergence
+    // times among cases that converge; a case that never converges is slower than any
+    // that does.
     let mut cells = Vec::new();
-    let mut biases = Vec::new();
-    let noisy_conv = report(reports, "case1")?.summary.convergence_time_s;
-    let mut faster = true;
-    for name in ["focal2", "focal5", "focal10"] {
+    let noisy: Vec<(String, Option<f64>)> = ["case1", "case2", "case3", "case4", "case5", "case6"]
+        .iter()
+        .map(|n| report(reports, n).map(|r| (r.label.clone(), r.summary.convergence_time_s)))
+        .collect::<Result<_, _>>()?;
+    let slowest_noisy_that_converges =
+        noisy.iter().filter_map(|(_, t)| *t).fold(None, |m: Option<f64>, t| Some(m.map_or(t, |m| m.max(t))));
+    let (mut faster, mut negligible) = (0, 0);
+    let focal = ["focal2", "focal5", "focal10"];
+    for name in focal {
         let r = report(reports, name)?;
         let bias = window_bias(r, 0, 5.0, 20.0);
-        biases.push(bias.unwrap_or(f64::INFINITY).abs());
-        faster &= matches!((r.summary.convergence_time_s, noisy_conv), (Some(a), Some(b)) if a <= b);
+        negligible += bias.is_some_and(|b| b.abs() < 0.01) as usize;
+        faster += match (r.summary.convergence_time_s, slowest_noisy_that_converges) {
+            (Some(a), Some(b)) => a <= b,
+            (Some(_), None) => true,
+            (None, _) => false,
+        } as usize;
         cells.push(format!(
             "{}: converged at {} s, mean rel. error over [5, 20] s {}",
             r.label,
@@ -233,22 +297,33 @@ pub fn claims(
             bias.map_or("n/a".into(), |b| format!("{:+.2} %", 100.0 * b))
         ));
     }
-    cells.push(format!("(case #1 converges at {} s)", sig(noisy_conv)));
-    let negligible = biases.iter().all(|b| *b < 0.01);
+    let converging: Vec<String> =
+        noisy.iter().filter_map(|(l, t)| t.map(|t| format!("{l} at {} s", sig(Some(t))))).collect();
+    cells.push(if converging.is_empty() {
+        "no noisy case converges (no run stays within 5 % until the end)".to_string()
+    } else {
+        format!("noisy cases that converge: {}", converging.join(", "))
+    });
     let _ = writeln!(
         md,
-        "| 4 | With a focal error the convergence is faster than in the noisy cases, with a negligible bias (Fig. 4(e)). | {} | faster: {}; negligible bias (< 1 %): {} |",
+        "| 4 | With a focal error the convergence is faster than in the noisy cases, with a negligible bias (Fig. 4(e)). | {} | \
+         for each of the {} focal cases: (a) it converges, and no later than every noisy case that converges; \
+         (b) its mean relative error over [5, 20] s is under 1 %. {faster} of {} cases meet (a), {negligible} of {} meet (b) | {} |",
         cells.join("<br>"),
-        verdict(faster),
-        verdict(negligible)
+        focal.len(),
+        focal.len(),
+        focal.len(),
+        Verdict::of(faster + negligible, 2 * focal.len()).as_str()
     );
 
     // 5. Losses well managed.
     let mut cells = Vec::new();
-    let mut ok5 = true;
-    for name in ["loss-single", "loss-double"] {
+    let (mut reconstructed, mut completed) = (0, 0);
+    let losses = ["loss-single", "loss-double"];
+    for name in losses {
         let r = report(reports, name)?;
-        ok5 &= r.summary.success_rate >= 0.95 && r.summary.reconstruction_rmse_px.is_some_and(|e| e < 10.0);
+        reconstructed += r.summary.reconstruction_rmse_px.is_some_and(|e| e < 10.0) as usize;
+        completed += (r.summary.success_rate >= 0.95) as usize;
         cells.push(format!(
             "{}: {:.0} % of {} runs end under 1 px; reconstruction RMS error {} px; final depth error {} m",
             r.label,
@@ -260,9 +335,12 @@ pub fn claims(
     }
     let _ = writeln!(
         md,
-        "| 5 | Visual signal losses are well managed: the features are reconstructed and the task completes (Fig. 5). | {} | {} |",
+        "| 5 | Visual signal losses are well managed: the features are reconstructed and the task completes (Fig. 5). | {} | \
+         in each loss case: (a) the reconstruction RMS error during the losses is under 10 px; (b) at least 95 % of \
+         runs end with every feature within 1 px. {reconstructed} of {n} cases meet (a), {completed} of {n} meet (b) | {} |",
         cells.join("<br>"),
-        verdict(ok5)
+        Verdict::of(reconstructed + completed, 2 * losses.len()).as_str(),
+        n = losses.len()
     );
     let _ = writeln!(
         md,
@@ -271,76 +349,29 @@ pub fn claims(
     Ok(md)
 }
 
-/// The estimator comparison pivoted: one row per estimator, the scenarios as columns.
-/// Case names are `<scenario>-<estimator>`. The timing columns are wall-clock medians of
-/// this run, so this file is the one output that is not byte-reproducible.
-pub fn comparison_table(exp: &Experiment, reports: &[CaseReport]) -> String {
-    let mut estimators: Vec<String> = Vec::new();
-    let mut scenarios: Vec<String> = Vec::new();
-    for r in reports {
-        if let Some((s, e)) = r.name.split_once('-') {
-            if !estimators.iter().any(|x| x == e) {
-                estimators.push(e.to_string());
-            }
-            if !scenarios.iter().any(|x| x == s) {
-                scenarios.push(s.to_string());
-            }
-        }
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn readme_claims_summary_agrees_with_claims_md() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let claims = std::fs::read_to_string(root.join("figures/claims.md")).unwrap();
+        let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+        let from_claims = verdicts_of_claims(&claims);
+        assert_eq!(from_claims.len(), 5, "{from_claims:?}");
+        assert_eq!(verdicts_of_readme(&readme), from_claims);
     }
-    let get = |s: &str, e: &str| reports.iter().find(|r| r.name == format!("{s}-{e}"));
-    let te_us = exp.cases.first().map_or(5e4, |c| c.spec.scenario.sampling_period * 1e6);
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "# Estimator comparison\n\nGenerated by `vsloss reproduce` from `experiments/compare.toml`: {} paired runs per case \
-         (run r of every case draws the same noise). RMSE of the depth of point 0 over [{}, {}] s, in m; \
-         `-` where the estimator does not run that case.\n",
-        exp.cases.first().map_or(0, |c| c.runs),
-        exp.rmse_window.map_or(0.0, |w| w.0),
-        exp.rmse_window.map_or(0.0, |w| w.1)
-    );
-    let _ = write!(md, "| estimator |");
-    for s in &scenarios {
-        let _ = write!(md, " RMSE {s} |");
+
+    #[test]
+    fn verdicts_follow_how_many_parts_hold() {
+        assert_eq!(Verdict::of(0, 2), Verdict::NotSupported);
+        assert_eq!(Verdict::of(1, 2), Verdict::Partly);
+        assert_eq!(Verdict::of(2, 2), Verdict::Supported);
+        let md = "| # | a | v |\n|---|---|---|\n| 1 | x: y | partly |\n| 2 | z | not supported |\n";
+        assert_eq!(verdicts_of_claims(md), ["partly", "not supported"]);
+        let readme =
+            "<!-- claims-summary -->\n1. **A: supported.** text\n2. **B c: not supported.**\n<!-- /claims-summary -->";
+        assert_eq!(verdicts_of_readme(readme), ["supported", "not supported"]);
     }
-    let _ = writeln!(md, " success c2 / c5 / loss1 | recon. loss1 (px) | NEES c2 | update (us) | margin vs T_e |");
-    let _ = write!(md, "|---|");
-    for _ in &scenarios {
-        md.push_str("---|");
-    }
-    md.push_str("---|---|---|---|---|\n");
-    for e in &estimators {
-        let _ = write!(md, "| {e} |");
-        for s in &scenarios {
-            let v = get(s, e).map_or("-".to_string(), |r| sig(r.summary.rmse_m));
-            let _ = write!(md, " {v} |");
-        }
-        let success = ["c2", "c5", "loss1"]
-            .iter()
-            .map(|s| get(s, e).map_or("-".to_string(), |r| format!("{:.0} %", 100.0 * r.summary.success_rate)))
-            .collect::<Vec<_>>()
-            .join(" / ");
-        let recon = get("loss1", e).map_or("-".to_string(), |r| sig(r.summary.reconstruction_rmse_px));
-        let nees = get("c2", e).map_or("-".to_string(), |r| sig(r.summary.nees));
-        let us: Vec<f64> = reports
-            .iter()
-            .filter(|r| r.name.split_once('-').is_some_and(|(_, x)| x == e))
-            .filter_map(|r| r.summary.median_update_us)
-            .collect();
-        let med = {
-            let mut v = us.clone();
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied()
-        };
-        let margin = med.map_or("n/a".to_string(), |u| format!("{}x", sig(Some(te_us / u.max(1e-3)))));
-        let _ = writeln!(md, " {success} | {recon} | {nees} | {} | {margin} |", sig(med));
-    }
-    let _ = writeln!(
-        md,
-        "\nScenarios: c1-c6 the paper's six noise cases (c1-c3: 2 px, 5 % odometry, n_pc 10/25/50; c4-c6: 5 px, 10 %); \
-         f2/f5/f10 focal errors, noise-free; outl 2 % outliers with 1 px and 5 % odometry; loss1/loss2 the Fig. 5 losses \
-         with the estimated depth in L. The observers have no window and run c2 and c5 only. \
-         Update times are the median over cases of the median in-run `update` call (4 points), this machine."
-    );
-    md
 }

@@ -108,6 +108,10 @@ pub struct CaseReport {
     pub estimator: String,
     /// Grid coordinates.
     pub grid: Vec<(String, String)>,
+    /// Scenario x estimator coordinates, with an estimator axis.
+    pub axis: Option<crate::config::AxisCoords>,
+    /// Per run, in run order: the score of the valid estimates and of the held depth.
+    pub run_scores: Vec<[crate::engine::RunScore; 2]>,
     /// Points.
     pub n_points: usize,
     /// Per sample and point, sample-major.
@@ -123,7 +127,8 @@ impl CaseReport {
     }
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
+/// The median, `None` for no values.
+pub(crate) fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
@@ -200,6 +205,8 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
         label: case.label.clone(),
         estimator: case.estimator.name.clone(),
         grid: case.grid.clone(),
+        axis: case.axis.clone(),
+        run_scores: runs.iter().map(|r| [r.estimate_score, r.held_score]).collect(),
         n_points: n,
         series,
         summary,

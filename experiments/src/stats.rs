@@ -210,6 +210,114 @@ impl SampleStats {
     }
 }
 
+/// Percentile bootstrap 95 % interval of `stat` over `n` runs: `resamples` draws of `n`
+/// run indices with replacement from a ChaCha8 stream seeded with `seed`, so the interval
+/// is the same bytes on every machine. `None` if fewer than two runs or fewer than 95 % of
+/// the resamples give a finite value.
+pub fn bootstrap_interval(
+    n: usize,
+    resamples: usize,
+    seed: u64,
+    stat: impl Fn(&[usize]) -> Option<f64>,
+) -> Option<(f64, f64)> {
+    use rand::{Rng, SeedableRng};
+    if n < 2 || resamples == 0 {
+        return None;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut idx = vec![0usize; n];
+    let mut values = Vec::with_capacity(resamples);
+    for _ in 0..resamples {
+        idx.iter_mut().for_each(|i| *i = rng.random_range(0..n));
+        if let Some(v) = stat(&idx).filter(|v| v.is_finite()) {
+            values.push(v);
+        }
+    }
+    if (values.len() as f64) < 0.95 * resamples as f64 {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
+    Some((at(0.025), at(0.975)))
+}
+
+/// Two-sided p-value of the Wilcoxon signed-rank test that the paired differences `d` are
+/// symmetric about zero. Zero differences are dropped (Wilcoxon's rule); ties get average
+/// ranks. Exact null distribution for at most 25 non-zero differences without ties, else the
+/// normal approximation with tie correction and continuity correction. `None` when every
+/// difference is zero.
+pub fn wilcoxon_signed_rank(d: &[f64]) -> Option<f64> {
+    let mut v: Vec<f64> = d.iter().copied().filter(|x| x.is_finite() && *x != 0.0).collect();
+    let n = v.len();
+    if n == 0 {
+        return None;
+    }
+    v.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+    let mut ranks = vec![0.0; n];
+    let mut tie_term = 0.0;
+    let mut ties = false;
+    let mut i = 0;
+    while i < n {
+        let mut j = i + 1;
+        while j < n && v[j].abs() == v[i].abs() {
+            j += 1;
+        }
+        let t = (j - i) as f64;
+        if j - i > 1 {
+            ties = true;
+            tie_term += t * t * t - t;
+        }
+        let avg = 0.5 * ((i + 1) + j) as f64;
+        ranks[i..j].iter_mut().for_each(|r| *r = avg);
+        i = j;
+    }
+    let w_plus: f64 = v.iter().zip(&ranks).filter(|(x, _)| **x > 0.0).map(|(_, r)| r).sum();
+    let nf = n as f64;
+    if n <= 25 && !ties {
+        // counts[s]: subsets of {1..n} with rank sum s.
+        let max = n * (n + 1) / 2;
+        let mut counts = vec![0f64; max + 1];
+        counts[0] = 1.0;
+        for r in 1..=n {
+            for s in (r..=max).rev() {
+                counts[s] += counts[s - r];
+            }
+        }
+        let total = 2f64.powi(n as i32);
+        let w = w_plus.round() as usize;
+        let lower: f64 = counts[..=w].iter().sum::<f64>() / total;
+        let upper: f64 = counts[w..].iter().sum::<f64>() / total;
+        return Some((2.0 * lower.min(upper)).min(1.0));
+    }
+    let mean = nf * (nf + 1.0) / 4.0;
+    let var = nf * (nf + 1.0) * (2.0 * nf + 1.0) / 24.0 - tie_term / 48.0;
+    if var <= 0.0 {
+        return None;
+    }
+    let z = ((w_plus - mean).abs() - 0.5).max(0.0) / var.sqrt();
+    Some(erfc(z / std::f64::consts::SQRT_2).min(1.0))
+}
+
+/// The complementary error function, `x >= 0` (Numerical Recipes' Chebyshev fit,
+/// fractional error below 1.2e-7).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -266,6 +374,38 @@ mod tests {
         ba.merge(&a);
         assert_eq!(ab, h);
         assert_eq!(ba, h);
+    }
+
+    #[test]
+    fn wilcoxon_matches_the_exact_and_normal_null_distributions() {
+        // Five positive differences: W+ = 15, P(W+ >= 15) = 1/32, two-sided 1/16.
+        assert!((wilcoxon_signed_rank(&[1.0, 2.0, 3.0, 4.0, 5.0]).unwrap() - 0.0625).abs() < 1e-12);
+        // Ranks 1..4 positive and 5 negative: W+ = 10, P(W+ >= 10) = 10/32.
+        assert!((wilcoxon_signed_rank(&[1.0, 2.0, 3.0, 4.0, -5.0]).unwrap() - 0.625).abs() < 1e-12);
+        assert_eq!(wilcoxon_signed_rank(&[0.0, 0.0]), None);
+        // A tie forces the normal approximation; it agrees with the exact test nearby.
+        let exact = wilcoxon_signed_rank(
+            &(1..=20).map(|i| if i % 4 == 0 { -(i as f64) } else { i as f64 }).collect::<Vec<_>>(),
+        )
+        .unwrap();
+        let mut tied: Vec<f64> = (1..=20).map(|i| if i % 4 == 0 { -(i as f64) } else { i as f64 }).collect();
+        tied[0] = 2.0;
+        let approx = wilcoxon_signed_rank(&tied).unwrap();
+        assert!((exact - approx).abs() < 0.02, "{exact} vs {approx}");
+        // erfc(1) = 0.157299207...
+        assert!((erfc(1.0) - 0.157_299_207_050_285).abs() < 2e-8);
+    }
+
+    #[test]
+    fn bootstrap_interval_is_seeded_and_covers_the_mean() {
+        let xs: Vec<f64> = (0..100).map(|i| (i as f64 * 0.37).sin() + 2.0).collect();
+        let mean = |idx: &[usize]| Some(idx.iter().map(|&i| xs[i]).sum::<f64>() / idx.len() as f64);
+        let a = bootstrap_interval(xs.len(), 1000, 3, mean).unwrap();
+        assert_eq!(Some(a), bootstrap_interval(xs.len(), 1000, 3, mean));
+        let m = mean(&(0..100).collect::<Vec<_>>()).unwrap();
+        // The standard error of the mean is about 0.07: a 95 % interval is about 0.28 wide.
+        assert!(a.0 < m && m < a.1 && a.1 - a.0 > 0.2 && a.1 - a.0 < 0.35, "{a:?} around {m}");
+        assert_eq!(bootstrap_interval(1, 1000, 3, mean), None);
     }
 
     #[test]

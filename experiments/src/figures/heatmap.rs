@@ -287,7 +287,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
         }
         root.present().map_err(&err)?;
     }
-    Ok(svg)
+    Ok(tidy_svg(&svg, ""))
 }
 
 #[cfg(test)]

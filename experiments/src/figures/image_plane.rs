@@ -164,6 +164,7 @@ pub fn render_image_plane_chart(chart: &ImagePlaneChart) -> Result<String, Figur
 
     let (w, h) = chart.size;
     let mut svg = String::new();
+    let mut overlay = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err(&id))?;
@@ -199,12 +200,12 @@ pub fn render_image_plane_chart(chart: &ImagePlaneChart) -> Result<String, Figur
             };
             let rect = [(0.0, 0.0), (bw, 0.0), (bw, bh), (0.0, bh), (0.0, 0.0)];
             let pts: Vec<(f64, f64)> = rect.iter().map(flip).collect();
-            draw_data_polyline(&mut ctx, &pts, &outline, &clip, &id)?;
+            draw_data_polyline(&mut ctx, &pts, &outline, &clip, &mut overlay, &id)?;
         }
         for (set, set_runs) in chart.sets.iter().zip(&runs) {
             for run in set_runs {
                 let pts: Vec<(f64, f64)> = run.iter().map(flip).collect();
-                draw_data_polyline(&mut ctx, &pts, &set.style, &clip, &id)?;
+                draw_data_polyline(&mut ctx, &pts, &set.style, &clip, &mut overlay, &id)?;
             }
         }
         for (pts, color) in [(&initial, INITIAL_RED), (&desired, DESIRED_GREEN)] {
@@ -219,7 +220,7 @@ pub fn render_image_plane_chart(chart: &ImagePlaneChart) -> Result<String, Figur
         drop(ctx);
         finish_chart2d(&root, &layout, has_data, &entries, &id)?;
     }
-    Ok(svg)
+    Ok(tidy_svg(&svg, &overlay))
 }
 
 #[cfg(test)]

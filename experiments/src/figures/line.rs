@@ -159,6 +159,7 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
 
     let (w, h) = chart.size;
     let mut svg = String::new();
+    let mut overlay = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err(&id))?;
@@ -193,13 +194,13 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         let clip = ClipRect { x: x_span, y: y_span };
         for (s, pts) in chart.series.iter().zip(&series_pts) {
             for run in split_runs(pts.iter().copied()) {
-                draw_data_polyline(&mut ctx, &run, &s.style, &clip, &id)?;
+                draw_data_polyline(&mut ctx, &run, &s.style, &clip, &mut overlay, &id)?;
             }
         }
         drop(ctx);
         finish_chart2d(&root, &layout, has_data, &entries, &id)?;
     }
-    Ok(svg)
+    Ok(tidy_svg(&svg, &overlay))
 }
 
 #[cfg(test)]
@@ -260,7 +261,9 @@ mod tests {
         };
         let a = render_line_chart(&mk(false)).unwrap();
         let b = render_line_chart(&mk(true)).unwrap();
-        let count = |s: &str| s.lines().filter(|l| l.contains("<polyline") && l.contains(&stroke)).count();
+        let count = |s: &str| {
+            s.lines().filter(|l| (l.contains("<polyline") || l.contains("<path")) && l.contains(&stroke)).count()
+        };
         // One data polyline plus the legend sample, then one more for the gap.
         assert_eq!(count(&a), 2);
         assert_eq!(count(&b), 3);

@@ -344,19 +344,14 @@ pub fn render_trajectory3d_chart(chart: &Trajectory3dChart) -> Result<String, Fi
 
         for (path, path_runs) in chart.paths.iter().zip(&runs) {
             let color = resolve_color(path.style.color);
-            let shape = color.stroke_width(stroke_width(&path.style));
+            let shape = series_stroke(&path.style);
             for run in path_runs {
                 let pts: Vec<(f64, f64, f64)> = run.iter().map(|p| to_plot(*p)).collect();
                 if pts.len() == 1 {
                     ctx.draw_series(std::iter::once(Circle::new(pts[0], 3, color.filled()))).map_err(&err)?;
                     continue;
                 }
-                match path.style.pattern {
-                    LinePattern::Solid => ctx.draw_series(LineSeries::new(pts, shape)),
-                    LinePattern::Dashed => ctx.draw_series(DashedLineSeries::new(pts, 9, 5, shape)),
-                    LinePattern::Dotted => ctx.draw_series(DashedLineSeries::new(pts, 2, 4, shape)),
-                }
-                .map_err(&err)?;
+                ctx.draw_series(LineSeries::new(pts, shape)).map_err(&err)?;
             }
         }
         for (g, color) in &glyphs {
@@ -401,7 +396,7 @@ pub fn render_trajectory3d_chart(chart: &Trajectory3dChart) -> Result<String, Fi
         draw_legend(&root, &entries, (legend_x, band + 10), legend_w, h as i32 - band - 20, &id)?;
         root.present().map_err(&err)?;
     }
-    Ok(svg)
+    Ok(tidy_svg(&svg, ""))
 }
 
 type Coord3d = plotters::coord::cartesian::Cartesian3d<TickedAxis, TickedAxis, TickedAxis>;
