@@ -51,8 +51,9 @@ pub struct Row {
     pub focal: f64,
 }
 
-/// Column names of [`write_csv`], in order.
-pub const CSV_HEADER: &str = "sample,time,point,true_x,true_y,measured_x,measured_y,predicted_x,predicted_y,current_x,current_y,source,true_depth,estimate,estimate_variance,estimate_status,held_depth,depth_in_l,image_lost,point_measured,true_x_c,true_y_c,true_z_c,true_psi,true_theta,true_phi,odo_x_c,odo_y_c,odo_z_c,odo_psi,odo_theta,odo_phi,v_x,v_y,v_z,w_x,w_y,w_z,focal";
+/// Column names of [`write_csv`], in order. Feature coordinates are pixels relative to the
+/// principal point (`X = f x / z`, the model's image frame), times are `k * T_e` to 1e-9 s.
+pub const CSV_HEADER: &str = "sample,time_s,point,true_x_px_from_pp,true_y_px_from_pp,measured_x_px_from_pp,measured_y_px_from_pp,predicted_x_px_from_pp,predicted_y_px_from_pp,current_x_px_from_pp,current_y_px_from_pp,source,true_depth_m,estimate_m,estimate_variance_m2,estimate_status,held_depth_m,depth_in_l_m,image_lost,point_measured,true_x_c,true_y_c,true_z_c,true_psi,true_theta,true_phi,odo_x_c,odo_y_c,odo_z_c,odo_psi,odo_theta,odo_phi,v_x,v_y,v_z,w_x,w_y,w_z,focal";
 
 /// Keeps every row of a run.
 #[derive(Debug, Clone, Default)]
@@ -116,7 +117,7 @@ pub fn write_csv<W: Write>(rows: &[Row], mut out: W) -> io::Result<()> {
     let mut line = String::with_capacity(512);
     for r in rows {
         line.clear();
-        let _ = write!(line, "{},{},{},", r.sample, r.time, r.point);
+        let _ = write!(line, "{},{:.9},{},", r.sample, r.time, r.point);
         for px in [r.true_pixel, r.measured, r.predicted, r.current] {
             opt(&mut line, px.map(|p| p.x));
             line.push(',');

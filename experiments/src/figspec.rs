@@ -3,18 +3,118 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::Case;
+use crate::results::Summary;
 
-/// Summary metrics that sweep figures can plot (columns of the summary CSV).
-pub const METRICS: &[&str] = &[
-    "rmse_m",
-    "final_abs_error_m",
-    "convergence_time_s",
-    "invalid_fraction",
-    "missing_fraction",
-    "success_rate",
-    "reconstruction_rmse_px",
-    "nees",
-];
+/// A per-case summary metric: what summaries compute, figure specs name (`metric = "rmse_m"`)
+/// and the summary CSV's columns are headed by ([`Metric::column`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// RMSE of the summary point's valid estimates in the RMSE window, pooled over runs, m.
+    RmseM,
+    /// Mean over runs of the final `|held depth - true depth|` of the summary point, m.
+    FinalAbsErrorM,
+    /// Median over converged runs of the summary point's convergence time, s.
+    ConvergenceTimeS,
+    /// Invalid estimates over measured point-samples with a full window, all points.
+    InvalidFraction,
+    /// Missing estimates over the same, all points.
+    MissingFraction,
+    /// Runs ending with every feature within 1 px.
+    SuccessRate,
+    /// RMS reconstruction error during losses, all points, px.
+    ReconstructionRmsePx,
+    /// Mean NEES over estimates with a variance, all points.
+    Nees,
+}
+
+/// Which points a metric is computed over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PointSet {
+    /// The experiment's summary point (`summary_point`, default 0; every point if unset).
+    SummaryPoint,
+    /// Every landmark point.
+    AllPoints,
+    /// A property of the whole run.
+    Run,
+}
+
+impl Metric {
+    /// Every metric, in CSV column order.
+    pub const ALL: [Metric; 8] = [
+        Metric::RmseM,
+        Metric::ConvergenceTimeS,
+        Metric::FinalAbsErrorM,
+        Metric::InvalidFraction,
+        Metric::MissingFraction,
+        Metric::SuccessRate,
+        Metric::ReconstructionRmsePx,
+        Metric::Nees,
+    ];
+
+    /// The name used in experiment files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::RmseM => "rmse_m",
+            Metric::FinalAbsErrorM => "final_abs_error_m",
+            Metric::ConvergenceTimeS => "convergence_time_s",
+            Metric::InvalidFraction => "invalid_fraction",
+            Metric::MissingFraction => "missing_fraction",
+            Metric::SuccessRate => "success_rate",
+            Metric::ReconstructionRmsePx => "reconstruction_rmse_px",
+            Metric::Nees => "nees",
+        }
+    }
+
+    /// The points it is computed over.
+    pub fn point_set(self) -> PointSet {
+        match self {
+            Metric::RmseM | Metric::FinalAbsErrorM | Metric::ConvergenceTimeS => PointSet::SummaryPoint,
+            Metric::InvalidFraction | Metric::MissingFraction | Metric::ReconstructionRmsePx | Metric::Nees => {
+                PointSet::AllPoints
+            }
+            Metric::SuccessRate => PointSet::Run,
+        }
+    }
+
+    /// The summary CSV column: the name prefixed by its point set, `point0_rmse_m`,
+    /// `all_points_nees`, `run_success_rate`.
+    pub fn column(self, summary_point: Option<usize>) -> String {
+        match (self.point_set(), summary_point) {
+            (PointSet::SummaryPoint, Some(p)) => format!("point{p}_{}", self.name()),
+            (PointSet::SummaryPoint, None) | (PointSet::AllPoints, _) => format!("all_points_{}", self.name()),
+            (PointSet::Run, _) => format!("run_{}", self.name()),
+        }
+    }
+
+    /// An axis label with units.
+    pub fn label(self) -> &'static str {
+        match self {
+            Metric::RmseM => "depth RMSE [m]",
+            Metric::FinalAbsErrorM => "final depth error [m]",
+            Metric::ConvergenceTimeS => "convergence time [s]",
+            Metric::InvalidFraction => "invalid estimates [fraction]",
+            Metric::MissingFraction => "missing estimates [fraction]",
+            Metric::SuccessRate => "runs ending within 1 px [fraction]",
+            Metric::ReconstructionRmsePx => "reconstruction RMS error [px]",
+            Metric::Nees => "NEES",
+        }
+    }
+
+    /// Its value in a summary.
+    pub fn value(self, s: &Summary) -> Option<f64> {
+        match self {
+            Metric::RmseM => s.rmse_m,
+            Metric::FinalAbsErrorM => s.final_abs_error_m,
+            Metric::ConvergenceTimeS => s.convergence_time_s,
+            Metric::InvalidFraction => s.invalid_fraction,
+            Metric::MissingFraction => s.missing_fraction,
+            Metric::SuccessRate => Some(s.success_rate),
+            Metric::ReconstructionRmsePx => s.reconstruction_rmse_px,
+            Metric::Nees => s.nees,
+        }
+    }
+}
 
 /// One figure to draw from an experiment's records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -112,13 +212,16 @@ pub enum FigureSpec {
         /// Title.
         #[serde(default)]
         title: Option<String>,
-        /// Summary metric (see [`METRICS`]).
-        metric: String,
+        /// Summary metric.
+        metric: Metric,
         /// Grid axis on x.
         x_axis: String,
         /// Grid axis whose values give the lines; absent for a single line.
         #[serde(default)]
         line_axis: Option<String>,
+        /// Logarithmic x axis.
+        #[serde(default)]
+        x_log: bool,
         /// Logarithmic y axis.
         #[serde(default)]
         y_log: bool,
@@ -131,7 +234,7 @@ pub enum FigureSpec {
         #[serde(default)]
         title: Option<String>,
         /// Summary metric.
-        metric: String,
+        metric: Metric,
         /// Grid axis on x.
         x_axis: String,
         /// Grid axis on y.
@@ -189,13 +292,6 @@ impl FigureSpec {
                 Err((key.into(), format!("no grid axis `{a}`; axes: {}", axes.join(", "))))
             }
         };
-        let metric = |m: &str| -> Result<(), (String, String)> {
-            if METRICS.contains(&m) {
-                Ok(())
-            } else {
-                Err(("metric".into(), format!("unknown metric `{m}`; one of {}", METRICS.join(", "))))
-            }
-        };
         match self {
             FigureSpec::Trajectory3d { case: c, .. }
             | FigureSpec::ImagePlane { case: c, .. }
@@ -213,15 +309,13 @@ impl FigureSpec {
                     point_ok(case(c, "cases")?, *point)?;
                 }
             }
-            FigureSpec::SweepLines { metric: m, x_axis, line_axis, .. } => {
-                metric(m)?;
+            FigureSpec::SweepLines { x_axis, line_axis, .. } => {
                 axis(x_axis, "x_axis")?;
                 if let Some(l) = line_axis {
                     axis(l, "line_axis")?;
                 }
             }
-            FigureSpec::Heatmap { metric: m, x_axis, y_axis, .. } => {
-                metric(m)?;
+            FigureSpec::Heatmap { x_axis, y_axis, .. } => {
                 axis(x_axis, "x_axis")?;
                 axis(y_axis, "y_axis")?;
             }

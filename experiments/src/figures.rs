@@ -600,12 +600,22 @@ fn log_ticks(span: Span, target: usize) -> Ticks {
     Ticks { values, labels }
 }
 
+/// `10^k` as a label: 0.1, 1 and 10 as numbers, other powers as 10 with a superscript
+/// exponent (10⁻³, 10⁴).
 fn power_of_ten_label(k: f64) -> String {
-    if (-3.0..=5.0).contains(&k) {
-        format_value(10f64.powf(k), 3)
-    } else {
-        format!("1e{}", k as i64)
+    let k = k.round() as i64;
+    if (-1..=1).contains(&k) {
+        return format_value(10f64.powi(k as i32), 3);
     }
+    let digits: String = k
+        .to_string()
+        .chars()
+        .map(|c| match c {
+            '-' => '⁻',
+            d => ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'][d.to_digit(10).unwrap_or(0) as usize],
+        })
+        .collect();
+    format!("10{digits}")
 }
 
 /// Formats a single value with `sig` significant digits, trimming trailing zeros; switches
@@ -1212,17 +1222,124 @@ fn draw_data_polyline(
     Ok(())
 }
 
-/// Test helper: a rendered chart is an SVG with no NaN or infinity in it.
+/// The largest SVG a figure may be, bytes.
+pub const MAX_SVG_BYTES: usize = 150 * 1024;
+
+/// Checks a figure's SVG: at most [`MAX_SVG_BYTES`], well-formed XML (balanced tags,
+/// quoted attributes), no NaN or infinity, every `<text>` anchored inside the canvas, and
+/// no unfilled shape with an `opacity` (ImageMagick fills it black). The error says what
+/// is wrong and where.
+pub fn check_svg(svg: &str) -> Result<(), String> {
+    if svg.len() > MAX_SVG_BYTES {
+        return Err(format!("{} bytes, more than {MAX_SVG_BYTES}", svg.len()));
+    }
+    check_svg_structure(svg)
+}
+
+/// [`check_svg`] without the size cap (for stress inputs far beyond any real figure).
+fn check_svg_structure(svg: &str) -> Result<(), String> {
+    for bad in ["NaN", "inf\"", "\"inf", "Infinity"] {
+        if svg.contains(bad) {
+            return Err(format!("contains `{bad}`"));
+        }
+    }
+    let attr = |tag: &str, name: &str| -> Option<f64> {
+        let key = format!(" {name}=\"");
+        let start = tag.find(&key)? + key.len();
+        tag[start..].split('"').next()?.parse().ok()
+    };
+    let mut stack: Vec<&str> = Vec::new();
+    let mut canvas = None;
+    let mut rest = svg;
+    while let Some(open) = rest.find('<') {
+        let after = &rest[open + 1..];
+        let close = after.find('>').ok_or("a tag is not closed")?;
+        let tag = &after[..close];
+        rest = &after[close + 1..];
+        if tag.starts_with('?') || tag.starts_with('!') {
+            continue;
+        }
+        if tag.matches('"').count() % 2 != 0 {
+            return Err(format!("unbalanced quotes in <{tag}>"));
+        }
+        if let Some(name) = tag.strip_prefix('/') {
+            match stack.pop() {
+                Some(open) if open == name.trim() => continue,
+                other => return Err(format!("</{name}> closes <{}>", other.unwrap_or("nothing"))),
+            }
+        }
+        let name = tag.split_whitespace().next().unwrap_or("").trim_end_matches('/');
+        if name == "svg" {
+            canvas = Some((
+                attr(tag, "width").ok_or("<svg> has no width")?,
+                attr(tag, "height").ok_or("<svg> has no height")?,
+            ));
+        }
+        if tag.contains("fill=\"none\"") && tag.contains(" opacity=") {
+            return Err(format!("unfilled shape with an opacity: <{tag}>"));
+        }
+        if name == "text" {
+            let (w, h) = canvas.ok_or("<text> before <svg>")?;
+            let (x, y) = (attr(tag, "x").unwrap_or(0.0), attr(tag, "y").unwrap_or(0.0));
+            if !(0.0..=w).contains(&x) || !(0.0..=h).contains(&y) {
+                return Err(format!("text at ({x}, {y}) outside the {w}x{h} canvas"));
+            }
+        }
+        if !tag.ends_with('/') {
+            stack.push(name);
+        }
+    }
+    match stack.last() {
+        None => Ok(()),
+        Some(open) => Err(format!("<{open}> is never closed")),
+    }
+}
+
+/// Test helper: a rendered chart passes [`check_svg`].
 #[cfg(test)]
 fn assert_clean(svg: &str) {
     assert!(svg.starts_with("<svg"), "{}", &svg[..svg.len().min(80)]);
-    assert!(!svg.contains("NaN"));
-    assert!(!svg.contains("inf"));
+    if let Err(e) = check_svg_structure(svg) {
+        panic!("{e}");
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn svg_check_catches_what_converters_and_readers_trip_on() {
+        let ok = "<svg width=\"100\" height=\"50\">\n<text x=\"10\" y=\"20\">a</text>\n<path d=\"M1,2\"/>\n</svg>\n";
+        check_svg(ok).unwrap();
+        assert!(check_svg(&ok.replace("x=\"10\"", "x=\"120\"")).unwrap_err().contains("outside"));
+        assert!(check_svg(&ok.replace("</text>", "")).is_err());
+        assert!(check_svg(&ok.replace("d=\"M1,2\"", "fill=\"none\" opacity=\"1\"")).unwrap_err().contains("opacity"));
+        assert!(check_svg(&ok.replace("M1,2", "MNaN,2")).is_err());
+        assert!(check_svg(&format!("{ok}{}", " ".repeat(MAX_SVG_BYTES))).unwrap_err().contains("bytes"));
+    }
+
+    /// Every figure in the repository's `figures/` passes the checks (regenerate them with
+    /// `cargo run --release -- reproduce`).
+    #[test]
+    fn committed_figures_pass_the_svg_checks() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../figures");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "svg") {
+                let svg = std::fs::read_to_string(&path).unwrap();
+                check_svg(&svg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert!(
+                    !svg.contains("<line") || svg.matches("<line").count() < 200,
+                    "{}: dashes as lines",
+                    path.display()
+                );
+                n += 1;
+            }
+        }
+        assert!(n >= 20, "only {n} figures");
+    }
 
     #[test]
     fn format_value_is_readable() {
@@ -1251,12 +1368,12 @@ mod tests {
     #[test]
     fn log_ticks_cover_decades_and_narrow_spans() {
         let t = log_ticks(Span { lo: -3.2, hi: 1.5 }, 6);
-        assert_eq!(t.labels, vec!["0.001", "0.01", "0.1", "1", "10"]);
+        assert_eq!(t.labels, vec!["10⁻³", "10⁻²", "0.1", "1", "10"]);
         let t = log_ticks(Span { lo: 0.3, hi: 0.7 }, 6);
         assert!(t.values.len() >= 2, "{:?}", t);
         let t = log_ticks(Span { lo: -12.0, hi: 12.0 }, 6);
         assert!(t.values.len() <= 13);
-        assert!(t.labels.contains(&"1e-12".to_string()));
+        assert!(t.labels.contains(&"10⁻¹²".to_string()), "{:?}", t.labels);
     }
 
     #[test]

@@ -84,7 +84,7 @@ fn stage(
 ) -> Result<Staged, ExperimentError> {
     let mut staged: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     let out = &dest.out_dir;
-    staged.push((out.join(format!("{}_summary.csv", exp.name)), summary_csv(exp, reports).into_bytes()));
+    staged.push((out.join(format!("{}_summary.csv", exp.name)), summary_csv(exp, reports)?.into_bytes()));
     staged.push((out.join(format!("{}_summary.md", exp.name)), summary_markdown(exp, reports, false).into_bytes()));
     staged.push((out.join(format!("{}_timing.md", exp.name)), summary_markdown(exp, reports, true).into_bytes()));
     let mut records: Vec<(usize, RunRecorder)> = Vec::new();

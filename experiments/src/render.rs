@@ -6,7 +6,7 @@ use vsloss_core::simulation::FeatureSource;
 
 use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
-use crate::figspec::FigureSpec;
+use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
     render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, CameraPose, Heatmap,
     ImagePlaneChart, LineChart, Path3d, Series, SeriesStyle, Trajectory3dChart, TrajectorySet,
@@ -224,7 +224,7 @@ pub fn figure(
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
         }
-        FigureSpec::SweepLines { title, metric, x_axis, line_axis, y_log, .. } => {
+        FigureSpec::SweepLines { title, metric, x_axis, line_axis, x_log, y_log, .. } => {
             let axis_values = |key: &str| -> Vec<String> {
                 exp.axes.iter().find(|a| a.key == key).map(|a| a.values.clone()).unwrap_or_default()
             };
@@ -245,15 +245,15 @@ pub fn figure(
                             r.grid.iter().any(|(a, v)| a == x_axis && v == xv)
                                 && line_axis.as_ref().is_none_or(|l| r.grid.iter().any(|(a, v)| a == l && v == lv))
                         })
-                        .filter_map(|r| r.summary.metric(metric))
+                        .filter_map(|r| metric.value(&r.summary))
                         .collect();
-                    let x = numeric.as_ref().map_or(xi as f64, |n| n[xi]);
+                    let x = numeric.as_ref().map_or(xi as f64, |n| axis_scale(x_axis) * n[xi]);
                     let y = (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64);
                     pts.push((x, y));
                 }
                 let name = match line_axis {
-                    Some(l) => format!("{} = {lv}", l.rsplit('.').next().unwrap_or(l)),
-                    None => metric.clone(),
+                    Some(l) => axis_value_label(l, lv),
+                    None => metric.label().to_string(),
                 };
                 series.push(Series::new(
                     name,
@@ -262,10 +262,11 @@ pub fn figure(
                 ));
             }
             let chart = LineChart {
-                title: title.clone().unwrap_or_else(|| format!("{metric} against {x_axis}")),
-                x_label: if numeric.is_some() { x_axis.clone() } else { format!("{x_axis} (index)") },
-                y_label: metric.clone(),
+                title: title.clone().unwrap_or_else(|| format!("{} against {}", metric.label(), axis_label(x_axis))),
+                x_label: if numeric.is_some() { axis_label(x_axis) } else { format!("{} (index)", axis_label(x_axis)) },
+                y_label: metric.label().to_string(),
                 series,
+                x_log: *x_log && numeric.is_some(),
                 y_log: *y_log,
                 ..LineChart::default()
             };
@@ -276,8 +277,49 @@ pub fn figure(
             trajectory(file, title.as_deref(), rec, c)
         }
         FigureSpec::Heatmap { title, metric, x_axis, y_axis, .. } => {
-            heatmap(exp, file, title.as_deref(), metric, x_axis, y_axis, reports)
+            heatmap(exp, file, title.as_deref(), *metric, x_axis, y_axis, reports)
         }
+    }
+}
+
+/// A grid axis as an axis title with units (`sensors.pixel_sigma` is "pixel noise σ [px]").
+fn axis_label(key: &str) -> String {
+    match key {
+        "estimator.n_pc" => "n_pc".into(),
+        "sensors.pixel_sigma" => "pixel noise σ [px]".into(),
+        "sensors.odometry_sigma" => "odometry noise [%]".into(),
+        "sensors.focal_error" => "focal error [%]".into(),
+        "sensors.outlier_probability" => "outlier probability [%]".into(),
+        other => other.rsplit('.').next().unwrap_or(other).to_string(),
+    }
+}
+
+/// The factor from an axis's file value to its displayed value (fractions as per cent).
+fn axis_scale(key: &str) -> f64 {
+    match key {
+        "sensors.odometry_sigma" | "sensors.focal_error" | "sensors.outlier_probability" => 100.0,
+        _ => 1.0,
+    }
+}
+
+/// A grid value as displayed on its axis.
+fn axis_tick(key: &str, value: &str) -> String {
+    match value.parse::<f64>() {
+        Ok(v) if axis_scale(key) != 1.0 => {
+            let shown = v * axis_scale(key);
+            format!("{}", (shown * 1e6).round() / 1e6)
+        }
+        _ => value.to_string(),
+    }
+}
+
+/// A legend entry for one value of a grid axis: `pixel noise σ = 2 px`.
+fn axis_value_label(key: &str, value: &str) -> String {
+    let label = axis_label(key);
+    let tick = axis_tick(key, value);
+    match label.rsplit_once(" [") {
+        Some((name, unit)) => format!("{name} = {tick} {}", unit.trim_end_matches(']').replace('%', " %").trim()),
+        None => format!("{label} = {tick}"),
     }
 }
 
@@ -309,7 +351,7 @@ fn heatmap(
     exp: &Experiment,
     file: &str,
     title: Option<&str>,
-    metric: &str,
+    metric: Metric,
     x_axis: &str,
     y_axis: &str,
     reports: &[CaseReport],
@@ -325,20 +367,23 @@ fn heatmap(
             .filter(|r| {
                 r.grid.iter().any(|(a, v)| a == x_axis && v == xv) && r.grid.iter().any(|(a, v)| a == y_axis && v == yv)
             })
-            .filter_map(|r| r.summary.metric(metric))
+            .filter_map(|r| metric.value(&r.summary))
             .collect();
         (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64)
     };
     // Row 0 is drawn at the top: put the largest y value there.
     let values: Vec<Vec<Option<f64>>> = ys.iter().rev().map(|yv| xs.iter().map(|xv| cell(xv, yv)).collect()).collect();
     let mut chart = Heatmap::new(
-        title.map_or_else(|| format!("{metric} over {x_axis} and {y_axis}"), str::to_string),
-        x_axis.to_string(),
-        y_axis.to_string(),
-        metric.to_string(),
+        title.map_or_else(
+            || format!("{} over {} and {}", metric.label(), axis_label(x_axis), axis_label(y_axis)),
+            str::to_string,
+        ),
+        axis_label(x_axis),
+        axis_label(y_axis),
+        metric.label().to_string(),
     );
-    chart.x_ticks = xs;
-    chart.y_ticks = ys.into_iter().rev().collect();
+    chart.x_ticks = xs.iter().map(|v| axis_tick(x_axis, v)).collect();
+    chart.y_ticks = ys.iter().rev().map(|v| axis_tick(y_axis, v)).collect();
     chart.values = values;
     render_heatmap(&chart).map_err(|e| fig_err(file, e))
 }

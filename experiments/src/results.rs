@@ -4,9 +4,12 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
+use serde::Serialize;
+
 use crate::config::Experiment;
 use crate::engine::{CaseAccumulator, CaseSink};
 use crate::error::ExperimentError;
+use crate::figspec::Metric;
 use crate::output::AtomicFile;
 
 /// Statistics over runs of one point at one sample, finalised.
@@ -63,6 +66,9 @@ pub struct Summary {
     pub missing_fraction: Option<f64>,
     /// Valid, missing and invalid counts.
     pub counts: [u64; 3],
+    /// Estimates the estimator rejected as out of range or outliers, a part of the
+    /// missing count.
+    pub rejected: u64,
     /// Degenerate-motion rejections.
     pub rejected_degenerate: u64,
     /// Solver iterations per attempted update.
@@ -76,23 +82,6 @@ pub struct Summary {
     pub nees: Option<f64>,
     /// Median over runs of the median `update` time, us (timing, not deterministic).
     pub median_update_us: Option<f64>,
-}
-
-impl Summary {
-    /// A metric by its name in [`crate::figspec::METRICS`].
-    pub fn metric(&self, name: &str) -> Option<f64> {
-        match name {
-            "rmse_m" => self.rmse_m,
-            "final_abs_error_m" => self.final_abs_error_m,
-            "convergence_time_s" => self.convergence_time_s,
-            "invalid_fraction" => self.invalid_fraction,
-            "missing_fraction" => self.missing_fraction,
-            "success_rate" => Some(self.success_rate),
-            "reconstruction_rmse_px" => self.reconstruction_rmse_px,
-            "nees" => self.nees,
-            _ => None,
-        }
-    }
 }
 
 /// A finished case.
@@ -189,6 +178,7 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
         invalid_fraction: (judged > 0).then(|| invalid as f64 / judged as f64),
         missing_fraction: (judged > 0).then(|| missing as f64 / judged as f64),
         counts: [valid, missing, invalid],
+        rejected: runs.iter().map(|r| r.out_of_range).sum(),
         rejected_degenerate: runs.iter().map(|r| r.estimator.rejected_degenerate).sum(),
         iterations_per_update: (attempts > 0 && iterations > 0).then(|| iterations as f64 / attempts as f64),
         solver_terminations: [
@@ -213,88 +203,144 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
     }
 }
 
-fn num(buf: &mut String, v: Option<f64>) {
-    if let Some(v) = v.filter(|v| v.is_finite()) {
-        let _ = write!(buf, "{v}");
-    }
+fn num(v: Option<f64>) -> String {
+    v.filter(|v| v.is_finite()).map_or(String::new(), |v| format!("{v}"))
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains(',') || s.contains('"') || s.contains('\n') {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
+/// A sample time `k * T_e`, to 1e-9 s.
+pub fn sample_time(k: usize, sampling_period: f64) -> String {
+    format!("{:.9}", k as f64 * sampling_period)
 }
 
-/// Header of the per-sample statistics CSV.
-pub const SERIES_HEADER: &str = "case,sample,time,point,runs,valid,no_estimate,invalid,true_depth,estimate_mean,estimate_var,estimate_median,estimate_q1,estimate_q3,error_mean,error_var,error_median,error_q1,error_q3,error_rms,nees_mean,held_error_rms,reconstruction_rms_px";
+/// How the per-sample quantiles are computed, as written in the series CSV.
+pub const QUANTILE_METHOD: &str = "histogram_rel_0.2pct";
 
-/// Writes one case's series rows.
-pub fn write_series<W: Write>(out: &mut W, report: &CaseReport) -> std::io::Result<()> {
-    let mut line = String::with_capacity(256);
-    let name = csv_field(&report.name);
+/// One row of the per-sample statistics CSV.
+#[derive(Debug, Serialize)]
+struct SeriesCsvRow<'a> {
+    case: &'a str,
+    sample: usize,
+    time_s: String,
+    point: usize,
+    runs: u64,
+    valid: u64,
+    no_estimate: u64,
+    invalid: u64,
+    true_depth_m: String,
+    estimate_mean_m: String,
+    estimate_var_m2: String,
+    estimate_median_m: String,
+    estimate_q1_m: String,
+    estimate_q3_m: String,
+    error_mean_m: String,
+    error_var_m2: String,
+    error_median_m: String,
+    error_q1_m: String,
+    error_q3_m: String,
+    error_rms_m: String,
+    nees_mean: String,
+    held_error_rms_m: String,
+    reconstruction_rms_px: String,
+    quantiles: &'static str,
+}
+
+/// Header of the per-sample statistics CSV (the fields of its rows, in order).
+pub const SERIES_HEADER: &str = "case,sample,time_s,point,runs,valid,no_estimate,invalid,true_depth_m,estimate_mean_m,estimate_var_m2,estimate_median_m,estimate_q1_m,estimate_q3_m,error_mean_m,error_var_m2,error_median_m,error_q1_m,error_q3_m,error_rms_m,nees_mean,held_error_rms_m,reconstruction_rms_px,quantiles";
+
+fn csv_err(e: csv::Error) -> std::io::Error {
+    std::io::Error::other(e)
+}
+
+/// Writes one case's series rows (no header).
+pub fn write_series<W: Write>(out: &mut W, report: &CaseReport, sampling_period: f64) -> std::io::Result<()> {
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(out);
     for r in &report.series {
-        line.clear();
-        let _ = write!(
-            line,
-            "{name},{},{},{},{},{},{},{},",
-            r.sample,
-            r.time,
-            r.point,
-            r.runs,
-            r.valid,
-            r.runs - r.valid,
-            r.invalid
-        );
-        num(&mut line, r.true_depth);
-        for v in r.estimate.iter().chain(&r.error) {
-            line.push(',');
-            num(&mut line, *v);
-        }
-        for v in [r.error_rms, r.nees, r.held_error_rms, r.reconstruction_rms_px] {
-            line.push(',');
-            num(&mut line, v);
-        }
-        line.push('\n');
-        out.write_all(line.as_bytes())?;
+        w.serialize(SeriesCsvRow {
+            case: &report.name,
+            sample: r.sample,
+            time_s: sample_time(r.sample, sampling_period),
+            point: r.point,
+            runs: r.runs,
+            valid: r.valid,
+            no_estimate: r.runs - r.valid,
+            invalid: r.invalid,
+            true_depth_m: num(r.true_depth),
+            estimate_mean_m: num(r.estimate[0]),
+            estimate_var_m2: num(r.estimate[1]),
+            estimate_median_m: num(r.estimate[2]),
+            estimate_q1_m: num(r.estimate[3]),
+            estimate_q3_m: num(r.estimate[4]),
+            error_mean_m: num(r.error[0]),
+            error_var_m2: num(r.error[1]),
+            error_median_m: num(r.error[2]),
+            error_q1_m: num(r.error[3]),
+            error_q3_m: num(r.error[4]),
+            error_rms_m: num(r.error_rms),
+            nees_mean: num(r.nees),
+            held_error_rms_m: num(r.held_error_rms),
+            reconstruction_rms_px: num(r.reconstruction_rms_px),
+            quantiles: QUANTILE_METHOD,
+        })
+        .map_err(csv_err)?;
     }
-    Ok(())
+    w.flush()
 }
 
-/// The summary CSV (deterministic: no timing).
-pub fn summary_csv(exp: &Experiment, reports: &[CaseReport]) -> String {
-    let mut s = String::from("case,label,estimator");
-    for a in &exp.axes {
-        let _ = write!(s, ",{}", csv_field(&a.key));
+/// The summary CSV (deterministic: no timing). Metric columns are named by their point
+/// set ([`Metric::column`]); counts are over all points.
+pub fn summary_csv(exp: &Experiment, reports: &[CaseReport]) -> Result<String, ExperimentError> {
+    let err = |e: csv::Error| ExperimentError::io("summary csv", csv_err(e));
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let axis = reports.iter().any(|r| r.axis.is_some());
+    let point = exp.summary_point;
+    let mut header: Vec<String> = vec!["case".into(), "label".into(), "estimator".into()];
+    if axis {
+        header.extend(["scenario".into(), "estimator_axis".into()]);
     }
-    s.push_str(",runs,diverged,success_rate,rmse_m,convergence_time_s,converged_runs,final_abs_error_m,valid,missing,invalid,invalid_fraction,missing_fraction,rejected_degenerate,iterations_per_update,solver_converged,solver_max_iterations,reconstruction_rmse_px,nees\n");
+    header.extend(exp.axes.iter().map(|a| a.key.clone()));
+    header.extend(["runs".into(), "diverged".into()]);
+    header.extend(Metric::ALL.iter().map(|m| m.column(point)));
+    header.push(point.map_or("all_points_converged_runs".into(), |p| format!("point{p}_converged_runs")));
+    header.extend(
+        [
+            "all_points_valid",
+            "all_points_missing",
+            "all_points_rejected",
+            "all_points_invalid",
+            "rejected_degenerate",
+            "iterations_per_update",
+            "solver_converged",
+            "solver_max_iterations",
+        ]
+        .map(String::from),
+    );
+    w.write_record(&header).map_err(err)?;
     for r in reports {
         let m = &r.summary;
-        let _ = write!(s, "{},{},{}", csv_field(&r.name), csv_field(&r.label), r.estimator);
-        for (_, v) in &r.grid {
-            let _ = write!(s, ",{}", csv_field(v));
+        let mut row: Vec<String> = vec![r.name.clone(), r.label.clone(), r.estimator.clone()];
+        if axis {
+            let (s, e) =
+                r.axis.as_ref().map_or((String::new(), String::new()), |a| (a.scenario.clone(), a.estimator.clone()));
+            row.extend([s, e]);
         }
-        let _ = write!(s, ",{},{},{}", m.runs, m.diverged, m.success_rate);
-        for v in [m.rmse_m, m.convergence_time_s] {
-            s.push(',');
-            num(&mut s, v);
-        }
-        let _ = write!(s, ",{},", m.converged_runs);
-        num(&mut s, m.final_abs_error_m);
-        let _ = write!(s, ",{},{},{},", m.counts[0], m.counts[1], m.counts[2]);
-        num(&mut s, m.invalid_fraction);
-        s.push(',');
-        num(&mut s, m.missing_fraction);
-        let _ = write!(s, ",{},", m.rejected_degenerate);
-        num(&mut s, m.iterations_per_update);
-        let _ = write!(s, ",{},{},", m.solver_terminations[0], m.solver_terminations[1]);
-        num(&mut s, m.reconstruction_rmse_px);
-        s.push(',');
-        num(&mut s, m.nees);
-        s.push('\n');
+        row.extend(r.grid.iter().map(|(_, v)| v.clone()));
+        row.extend([m.runs.to_string(), m.diverged.to_string()]);
+        row.extend(Metric::ALL.iter().map(|k| num(k.value(m))));
+        row.push(m.converged_runs.to_string());
+        row.extend([
+            m.counts[0].to_string(),
+            m.counts[1].to_string(),
+            m.rejected.to_string(),
+            m.counts[2].to_string(),
+            m.rejected_degenerate.to_string(),
+            num(m.iterations_per_update),
+            m.solver_terminations[0].to_string(),
+            m.solver_terminations[1].to_string(),
+        ]);
+        w.write_record(&row).map_err(err)?;
     }
-    s
+    let bytes = w.into_inner().map_err(|e| ExperimentError::io("summary csv", e.into_error()))?;
+    String::from_utf8(bytes).map_err(|e| ExperimentError::io("summary csv", std::io::Error::other(e)))
 }
 
 /// Formats a value with 4 significant digits, or `n/a`.
@@ -399,7 +445,8 @@ impl CaseSink for Collector {
     fn case_done(&mut self, exp: &Experiment, acc: CaseAccumulator) -> Result<(), ExperimentError> {
         let report = finalise(exp, &acc);
         if let Some(f) = &mut self.series_csv {
-            write_series(f, &report).map_err(|e| ExperimentError::io("series csv", e))?;
+            let te = exp.cases[report.index].spec.scenario.sampling_period;
+            write_series(f, &report, te).map_err(|e| ExperimentError::io("series csv", e))?;
         }
         self.reports.push(report);
         Ok(())

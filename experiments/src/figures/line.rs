@@ -49,6 +49,8 @@ pub struct LineChart {
     pub shaded_label: String,
     /// Logarithmic y axis. Values `<= 0` cannot be shown on it and become gaps.
     pub y_log: bool,
+    /// Logarithmic x axis (positive x only).
+    pub x_log: bool,
     /// Fixed x range; default: the x extent of the finite data (tight).
     pub x_range: Option<(f64, f64)>,
     /// Fixed y range; default: the extent of the finite data plus a 5 % margin. Data outside
@@ -68,6 +70,7 @@ impl Default for LineChart {
             shaded: Vec::new(),
             shaded_label: "image lost".to_string(),
             y_log: false,
+            x_log: false,
             x_range: None,
             y_range: None,
             size: DEFAULT_SIZE,
@@ -109,6 +112,15 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
                     } else {
                         y
                     };
+                    let x = if chart.x_log {
+                        if x > 0.0 {
+                            x.log10()
+                        } else {
+                            return None;
+                        }
+                    } else {
+                        x
+                    };
                     x.is_finite().then_some((x, y))
                 })
                 .collect()
@@ -122,10 +134,19 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         .iter()
         .filter(|(a, b)| a.is_finite() && b.is_finite())
         .map(|&(a, b)| (a.min(b), a.max(b)))
+        .filter(|(a, _)| !chart.x_log || *a > 0.0)
+        .map(|(a, b)| if chart.x_log { (a.log10(), b.log10()) } else { (a, b) })
         .collect();
 
     let x_span = match chart.x_range {
-        Some(r) => explicit_span(r, &id, "x", false)?,
+        Some(r) => {
+            let s = explicit_span(r, &id, "x", chart.x_log)?;
+            if chart.x_log {
+                Span { lo: s.lo.log10(), hi: s.hi.log10() }
+            } else {
+                s
+            }
+        }
         None => {
             let b = finite_bounds(finite().map(|p| p.0))
                 .or_else(|| finite_bounds(shaded.iter().flat_map(|&(a, b)| [a, b])));
@@ -174,7 +195,7 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         };
         let y_label_w = y_ticks.max_label_width(TICK_SIZE).min(w as i32 / 4);
         let layout = Layout2d::new((w, h), band, y_label_w, legend_w);
-        let x_ticks = x_axis_ticks(x_span, layout.plot_w(), false);
+        let x_ticks = x_axis_ticks(x_span, layout.plot_w(), chart.x_log);
 
         let mut ctx = build_chart2d(
             &root,
@@ -282,7 +303,7 @@ mod tests {
         let c = LineChart { series: vec![s], y_log: true, ..LineChart::new("Variance", "time [s]", "variance [m²]") };
         let svg = render_line_chart(&c).unwrap();
         assert_clean(&svg);
-        assert!(svg.contains(">\n0.001\n<") || svg.contains("0.001"), "log labels");
+        assert!(svg.contains(">\n10⁻³\n<"), "log labels");
         let fixed = LineChart { y_range: Some((1e-3, 1.0)), ..c.clone() };
         assert_clean(&render_line_chart(&fixed).unwrap());
         let bad = LineChart { y_range: Some((0.0, 1.0)), ..c };
