@@ -164,6 +164,20 @@ pub enum FigureSpec {
         title: Option<String>,
         /// The case.
         case: String,
+        /// Time range `[start, end]` to zoom on, s; default the whole run.
+        #[serde(default)]
+        time_range: Option<[f64; 2]>,
+    },
+    /// Distance between the reconstructed (eqs. 8-10) and the real feature of every
+    /// point during the losses, on a log axis.
+    ReconstructionError {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The case.
+        case: String,
     },
     /// Monte-Carlo mean of the estimate of one point against time, one line per case, with
     /// the real depth (Fig. 4(c), 4(e)).
@@ -178,6 +192,24 @@ pub enum FigureSpec {
         /// Point index.
         #[serde(default)]
         point: usize,
+    },
+    /// Median over runs of the estimate of one point against time with its interquartile
+    /// band, one colour per case, with the real depth; medians outside the y range are
+    /// marked at the border (the companion of Fig. 4(c) a reader looks at first).
+    DepthBand {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The cases.
+        cases: Vec<String>,
+        /// Point index.
+        #[serde(default)]
+        point: usize,
+        /// Fixed depth range `[low, high]`, m; default around the real depth.
+        #[serde(default)]
+        y_range: Option<[f64; 2]>,
     },
     /// Monte-Carlo variance of the estimate against time (Fig. 4(d)).
     DepthVariance {
@@ -250,7 +282,9 @@ impl FigureSpec {
             | FigureSpec::ImagePlane { file, .. }
             | FigureSpec::DepthTime { file, .. }
             | FigureSpec::FeaturesTime { file, .. }
+            | FigureSpec::ReconstructionError { file, .. }
             | FigureSpec::DepthMean { file, .. }
+            | FigureSpec::DepthBand { file, .. }
             | FigureSpec::DepthVariance { file, .. }
             | FigureSpec::RmseTime { file, .. }
             | FigureSpec::SweepLines { file, .. }
@@ -295,11 +329,20 @@ impl FigureSpec {
         match self {
             FigureSpec::Trajectory3d { case: c, .. }
             | FigureSpec::ImagePlane { case: c, .. }
-            | FigureSpec::FeaturesTime { case: c, .. } => {
+            | FigureSpec::ReconstructionError { case: c, .. } => {
                 case(c, "case")?;
+            }
+            FigureSpec::FeaturesTime { case: c, time_range, .. } => {
+                case(c, "case")?;
+                if let Some([a, b]) = time_range {
+                    if !(a.is_finite() && b.is_finite() && a < b) {
+                        return Err(("time_range".into(), format!("needs start < end, got [{a}, {b}]")));
+                    }
+                }
             }
             FigureSpec::DepthTime { case: c, point, .. } => point_ok(case(c, "case")?, *point)?,
             FigureSpec::DepthMean { cases: cs, point, .. }
+            | FigureSpec::DepthBand { cases: cs, point, .. }
             | FigureSpec::DepthVariance { cases: cs, point, .. }
             | FigureSpec::RmseTime { cases: cs, point, .. } => {
                 if cs.is_empty() {

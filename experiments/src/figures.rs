@@ -31,7 +31,7 @@ mod trajectory3d;
 
 pub use heatmap::{render_heatmap, Heatmap};
 pub use image_plane::{render_image_plane_chart, ImagePlaneChart, TrajectorySet};
-pub use line::{render_line_chart, LineChart, Series};
+pub use line::{render_line_chart, Band, LineChart, Series};
 pub use trajectory3d::{render_trajectory3d_chart, CameraPose, Path3d, Trajectory3dChart};
 
 use plotters::coord::Shift;
@@ -105,6 +105,8 @@ pub enum LinePattern {
     Dashed,
     /// Short dots (2 px on, 4 px off).
     Dotted,
+    /// No line: the series' markers only.
+    None,
 }
 
 /// Marker drawn at data points.
@@ -156,6 +158,14 @@ impl SeriesStyle {
     /// Same style, dashed.
     pub fn dashed(mut self) -> Self {
         self.pattern = LinePattern::Dashed;
+        self
+    }
+
+    /// Markers only, no line.
+    pub fn markers_only(mut self, marker: Marker) -> Self {
+        self.pattern = LinePattern::None;
+        self.marker = Some(marker);
+        self.marker_every = 1;
         self
     }
 
@@ -219,6 +229,7 @@ const DESIRED_GREEN: RGBColor = RGBColor(0, 150, 40);
 const GRID_GREY: RGBColor = RGBColor(215, 215, 215);
 const SHADE_GREY: RGBColor = RGBColor(150, 150, 150);
 const SHADE_ALPHA: f64 = 0.3;
+const BAND_ALPHA: f64 = 0.25;
 const NOTE_GREY: RGBColor = RGBColor(110, 110, 110);
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
@@ -257,6 +268,13 @@ fn resolve_color(c: SeriesColor) -> RGBColor {
     }
 }
 
+/// `c` at opacity `alpha` over white, as an opaque colour: converters that ignore opacity
+/// (ImageMagick's internal renderer) then draw the same picture as browsers.
+fn on_white(c: RGBColor, alpha: f64) -> RGBColor {
+    let mix = |v: u8| (alpha * v as f64 + (1.0 - alpha) * 255.0).round().clamp(0.0, 255.0) as u8;
+    RGBColor(mix(c.0), mix(c.1), mix(c.2))
+}
+
 fn stroke_width(style: &SeriesStyle) -> u32 {
     style.width.clamp(1, 8)
 }
@@ -270,7 +288,7 @@ const DOT_MARK: u32 = 200;
 /// The dash pattern of a line, as `stroke-dasharray`.
 fn dasharray(pattern: LinePattern) -> Option<&'static str> {
     match pattern {
-        LinePattern::Solid => None,
+        LinePattern::Solid | LinePattern::None => None,
         LinePattern::Dashed => Some("9 5"),
         LinePattern::Dotted => Some("2 4"),
     }
@@ -279,7 +297,7 @@ fn dasharray(pattern: LinePattern) -> Option<&'static str> {
 /// The plotters stroke of a series, its dash pattern marked in the width.
 fn series_stroke(style: &SeriesStyle) -> ShapeStyle {
     let mark = match style.pattern {
-        LinePattern::Solid => 0,
+        LinePattern::Solid | LinePattern::None => 0,
         LinePattern::Dashed => DASH_MARK,
         LinePattern::Dotted => DOT_MARK,
     };
@@ -299,6 +317,24 @@ fn tidy_svg(svg: &str, overlay: &str) -> String {
         let mut l = line.replace(" opacity=\"1\"", "");
         if l.contains("fill=\"none\"") {
             l = l.replace(" opacity=\"", " stroke-opacity=\"");
+        } else if l.contains(" opacity=\"") {
+            // ImageMagick ignores `opacity` on filled shapes; `fill-opacity` both read.
+            l = l.replace(" opacity=\"", " fill-opacity=\"");
+        }
+        if l.starts_with("<polygon") && !l.contains(" stroke=") {
+            l = l.replacen("<polygon", "<polygon stroke=\"none\"", 1);
+        }
+        // `rotate(a, x, y)` is not understood by ImageMagick: the same transform spelled
+        // with translations is.
+        if let Some(i) = l.find("transform=\"rotate(") {
+            let start = i + "transform=\"rotate(".len();
+            if let Some(len) = l[start..].find(')') {
+                let args: Vec<&str> = l[start..start + len].split(',').map(str::trim).collect();
+                if let [a, x, y] = args[..] {
+                    let t = format!("translate({x}, {y}) rotate({a}) translate(-{x}, -{y})");
+                    l = format!("{}transform=\"{t}{}", &l[..i], &l[start + len + 1..]);
+                }
+            }
         }
         if let Some(i) = l.find(" stroke-width=\"") {
             let start = i + " stroke-width=\"".len();
@@ -920,13 +956,15 @@ fn draw_swatch(root: &Area, swatch: Swatch, (x0, x1): (i32, i32), cy: i32, chart
     let xm = (x0 + x1) / 2;
     match swatch {
         Swatch::Line(style) => {
-            draw_pixel_line(root, &[(x0, cy), (x1, cy)], &style, chart)?;
+            if style.pattern != LinePattern::None {
+                draw_pixel_line(root, &[(x0, cy), (x1, cy)], &style, chart)?;
+            }
             if let Some(m) = style.marker {
                 draw_marker(root, m, (xm, cy), resolve_color(style.color), &style, chart)?;
             }
         }
         Swatch::Area(c, alpha) => {
-            root.draw(&Rectangle::new([(x0, cy - 7), (x1, cy + 7)], c.mix(alpha).filled())).map_err(&err)?;
+            root.draw(&Rectangle::new([(x0, cy - 7), (x1, cy + 7)], on_white(c, alpha).filled())).map_err(&err)?;
         }
         Swatch::CrossMark(c) => {
             root.draw(&Cross::new((xm, cy), 6, c.stroke_width(2))).map_err(&err)?;
@@ -1180,7 +1218,8 @@ fn draw_data_polyline(
     let (y0, y1) = ((yr.end - 1) as f64, yr.start as f64);
     let to_px =
         |(x, y): (f64, f64)| (x0 + (x - xs.lo) / xs.width() * (x1 - x0), y0 + (y - ys.lo) / ys.width() * (y1 - y0));
-    for run in clip_polyline(points, clip) {
+    let runs = if style.pattern == LinePattern::None { Vec::new() } else { clip_polyline(points, clip) };
+    for run in runs {
         if run.len() == 1 {
             let r = 1 + stroke_width(style);
             chart_ctx.draw_series(std::iter::once(Circle::new(run[0], r, color.filled()))).map_err(&err)?;

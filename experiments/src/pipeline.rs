@@ -62,7 +62,8 @@ fn record_cases(exp: &Experiment) -> Vec<usize> {
             FigureSpec::Trajectory3d { case, .. }
             | FigureSpec::ImagePlane { case, .. }
             | FigureSpec::DepthTime { case, .. }
-            | FigureSpec::FeaturesTime { case, .. } => case,
+            | FigureSpec::FeaturesTime { case, .. }
+            | FigureSpec::ReconstructionError { case, .. } => case,
             _ => continue,
         };
         if let Some(i) = exp.cases.iter().position(|c| &c.name == name) {

@@ -1,6 +1,7 @@
 //! Figures from records and reports: each [`FigureSpec`] becomes chart data for
 //! [`crate::figures`].
 
+use vsloss_core::estimator::{DepthEstimate, NoEstimate};
 use vsloss_core::record::{Row, RunRecorder};
 use vsloss_core::simulation::FeatureSource;
 
@@ -8,8 +9,8 @@ use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
 use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
-    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, CameraPose, Heatmap,
-    ImagePlaneChart, LineChart, Path3d, Series, SeriesStyle, Trajectory3dChart, TrajectorySet,
+    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, Band, CameraPose, Heatmap,
+    ImagePlaneChart, LineChart, Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
 };
 use crate::results::CaseReport;
 
@@ -80,20 +81,47 @@ pub fn figure(
             let rows = point_rows(rec, *point);
             let truth: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, Some(r.true_depth))).collect();
             let est: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.estimate.depth())).collect();
+            let held: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.held_depth)).collect();
             let pred: Vec<(f64, Option<f64>)> = rows
                 .iter()
                 .map(|r| (r.time, if r.source == FeatureSource::Predicted { r.held_depth } else { None }))
                 .collect();
+            // Accepted: a valid estimate. Rejected: an estimate was attempted (measured,
+            // full window) and refused by the estimator's rules.
+            let accepted = rows.iter().filter(|r| r.estimate.depth().is_some()).count();
+            let rejected = rows
+                .iter()
+                .filter(|r| {
+                    matches!(
+                        r.estimate,
+                        DepthEstimate::Missing(
+                            NoEstimate::DegenerateMotion
+                                | NoEstimate::Rejected
+                                | NoEstimate::SolverFailure
+                                | NoEstimate::Invalid
+                        )
+                    )
+                })
+                .count();
             let mut series = vec![
-                Series::new("real depth", truth, SeriesStyle::palette(0).with_width(2)),
-                Series::new(format!("estimated ({})", c.estimator.name), est, SeriesStyle::palette(1)),
+                Series::new("real depth", truth, SeriesStyle::rgb(0, 0, 0).with_width(2)),
+                Series::new(
+                    "depth held by Algorithm 1 (used by the predictor and L)",
+                    held,
+                    SeriesStyle::palette(0).with_width(2),
+                ),
+                Series::new(
+                    format!("{} estimates: {accepted} accepted, {rejected} rejected", c.estimator.name),
+                    est,
+                    SeriesStyle::palette(1).markers_only(crate::figures::Marker::Circle),
+                ),
             ];
             let windows = loss_windows(c, Some(*point));
             if !windows.is_empty() {
                 series.push(Series::new(
                     "predicted, eq. 10 (image lost)",
                     pred,
-                    SeriesStyle::palette(2).dashed().with_width(2),
+                    SeriesStyle::palette(3).dashed().with_width(2),
                 ));
             }
             let chart = LineChart {
@@ -107,7 +135,40 @@ pub fn figure(
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
         }
-        FigureSpec::FeaturesTime { title, case, .. } => {
+        FigureSpec::ReconstructionError { title, case, .. } => {
+            let (rec, c) = records(exp, file, case, recs)?;
+            let n = c.spec.scenario.landmark.len();
+            let series = (0..n)
+                .map(|i| {
+                    let pts = point_rows(rec, i)
+                        .iter()
+                        .map(|r| {
+                            let e = match (r.source, r.predicted, r.true_pixel) {
+                                (FeatureSource::Predicted, Some(p), Some(t)) => Some(p.distance(&t)),
+                                _ => None,
+                            };
+                            (r.time, e)
+                        })
+                        .collect();
+                    Series::new(format!("point {i}"), pts, SeriesStyle::palette(i))
+                })
+                .collect();
+            let windows = loss_windows(c, None);
+            let (lo, hi) =
+                windows.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), w| (a.min(w.0), b.max(w.1)));
+            let chart = LineChart {
+                title: title.clone().unwrap_or_else(|| format!("reconstruction error, {}", c.label)),
+                x_label: "time [s]".into(),
+                y_label: "|reconstructed - real feature| [px]".into(),
+                series,
+                y_log: true,
+                x_range: (lo < hi).then_some((lo - 0.25, hi + 0.25)),
+                shaded: windows,
+                ..LineChart::default()
+            };
+            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+        }
+        FigureSpec::FeaturesTime { title, case, time_range, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
             let n = c.spec.scenario.landmark.len();
             let mut series = Vec::new();
@@ -143,9 +204,10 @@ pub fn figure(
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| format!("features, {}", c.label)),
                 x_label: "time [s]".into(),
-                y_label: "feature coordinate X (solid), Y (dotted) [px]".into(),
+                y_label: "feature X (solid), Y (dotted) from the principal point [px]".into(),
                 series,
                 shaded: loss_windows(c, None),
+                x_range: time_range.map(|[a, b]| (a, b)),
                 ..LineChart::default()
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
@@ -199,17 +261,48 @@ pub fn figure(
                         (s.time, v)
                     })
                     .collect();
-                let mut style = SeriesStyle::palette(k + 1);
-                if k >= 3 {
+                // An estimator identical to an earlier one on every sample joins its entry.
+                if let Some(same) = series.iter_mut().skip(usize::from(kind == 0)).find(|s| s.points == values) {
+                    same.name = format!("{} = {}", same.name, r.label);
+                    continue;
+                }
+                let mut style = SeriesStyle::palette(series.len() + usize::from(kind != 0));
+                if series.len() >= 4 {
                     style = style.dashed();
                 }
                 series.push(Series::new(r.label.clone(), values, style));
             }
+            // Errors under the floor (exact estimators reach 1e-15 m) are drawn at it.
+            let mut clipped = (0usize, 0usize);
+            if kind == 2 {
+                for s in &mut series {
+                    for (_, v) in s.points.iter_mut() {
+                        if let Some(x) = v.as_mut() {
+                            clipped.1 += 1;
+                            if *x < RMSE_FLOOR_M {
+                                *x = RMSE_FLOOR_M;
+                                clipped.0 += 1;
+                            }
+                        }
+                    }
+                }
+            }
+            let shaded = cases
+                .first()
+                .and_then(|n| exp.cases.iter().find(|c| &c.name == n))
+                .map_or(Vec::new(), |c| loss_windows(c, Some(*point)));
             let (default_title, y_label) = match kind {
                 0 => ("mean of the estimated depth", format!("mean estimated depth of point {point} [m]")),
                 1 => (
                     "variance of the estimated depth",
-                    format!("variance of the estimated depth of point {point} [m^2]"),
+                    format!("variance of the estimated depth of point {point} [m²]"),
+                ),
+                _ if clipped.0 > 0 => (
+                    "RMSE of the depth over runs",
+                    format!(
+                        "depth RMSE of point {point} [m] ({:.1} % of values below {RMSE_FLOOR_M:e} m drawn at it)",
+                        100.0 * clipped.0 as f64 / clipped.1.max(1) as f64
+                    ),
                 ),
                 _ => ("RMSE of the depth over runs", format!("depth RMSE of point {point} [m]")),
             };
@@ -220,6 +313,55 @@ pub fn figure(
                 series,
                 y_log: kind != 0,
                 y_range: if kind == 0 { truth_range } else { None },
+                x_range: Some((0.0, duration(exp, cases))),
+                shaded,
+                ..LineChart::default()
+            };
+            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+        }
+        FigureSpec::DepthBand { title, cases, point, y_range, .. } => {
+            let mut series = Vec::new();
+            let mut bands = Vec::new();
+            let mut truth_range = None;
+            let mut outside = Vec::new();
+            for (k, name) in cases.iter().enumerate() {
+                let r = report(reports, file, name)?;
+                let rows: Vec<_> = r.point(*point).collect();
+                if k == 0 {
+                    let truth: Vec<(f64, Option<f64>)> = rows.iter().map(|s| (s.time, s.true_depth)).collect();
+                    truth_range =
+                        y_range.map(|[a, b]| (a, b)).or_else(|| depth_range(rows.iter().filter_map(|s| s.true_depth)));
+                    series.push(Series::new("real depth", truth, SeriesStyle::rgb(0, 0, 0).with_width(2)));
+                }
+                bands.push(Band {
+                    name: String::new(),
+                    points: rows.iter().map(|s| (s.time, s.estimate[3], s.estimate[4])).collect(),
+                    color: SeriesColor::Palette(k + 1),
+                });
+                let median: Vec<(f64, Option<f64>)> = rows.iter().map(|s| (s.time, s.estimate[2])).collect();
+                if let Some((lo, hi)) = truth_range {
+                    outside.extend(median.iter().filter_map(|&(t, v)| {
+                        let v = v?;
+                        (v > hi || v < lo).then_some((t, Some(v.clamp(lo, hi))))
+                    }));
+                }
+                series.push(Series::new(format!("{}: median, IQR band", r.label), median, SeriesStyle::palette(k + 1)));
+            }
+            if !outside.is_empty() {
+                series.push(Series::new(
+                    format!("median outside the axis ({} samples), at the border", outside.len()),
+                    outside,
+                    SeriesStyle::rgb(0, 0, 0).markers_only(crate::figures::Marker::Triangle),
+                ));
+            }
+            let chart = LineChart {
+                title: title.clone().unwrap_or_else(|| "median and interquartile range of the estimated depth".into()),
+                x_label: "time [s]".into(),
+                y_label: format!("estimated depth of point {point} [m]"),
+                series,
+                bands,
+                y_range: truth_range,
+                x_range: Some((0.0, duration(exp, cases))),
                 ..LineChart::default()
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
@@ -280,6 +422,14 @@ pub fn figure(
             heatmap(exp, file, title.as_deref(), *metric, x_axis, y_axis, reports)
         }
     }
+}
+
+/// Depth errors below this are drawn at it on RMSE charts, m.
+const RMSE_FLOOR_M: f64 = 1e-6;
+
+/// The longest duration of the named cases, s.
+fn duration(exp: &Experiment, cases: &[String]) -> f64 {
+    exp.cases.iter().filter(|c| cases.contains(&c.name)).map(|c| c.spec.scenario.duration).fold(0.0, f64::max)
 }
 
 /// A grid axis as an axis title with units (`sensors.pixel_sigma` is "pixel noise σ [px]").

@@ -58,6 +58,20 @@ pub struct LineChart {
     pub y_range: Option<(f64, f64)>,
     /// Picture size in px (width, height).
     pub size: (u32, u32),
+    /// Filled y bands (e.g. interquartile ranges), drawn under the series.
+    pub bands: Vec<Band>,
+}
+
+/// A filled band between a lower and an upper curve over the same x values, with a legend
+/// entry. Samples where either bound is missing split the band.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// Legend label; empty for none.
+    pub name: String,
+    /// `(x, lower, upper)`.
+    pub points: Vec<(f64, Option<f64>, Option<f64>)>,
+    /// Fill colour (drawn at 25 % opacity).
+    pub color: SeriesColor,
 }
 
 impl Default for LineChart {
@@ -74,6 +88,7 @@ impl Default for LineChart {
             x_range: None,
             y_range: None,
             size: DEFAULT_SIZE,
+            bands: Vec::new(),
         }
     }
 }
@@ -177,6 +192,9 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
     if !shaded.is_empty() {
         entries.push(LegendEntry { label: chart.shaded_label.clone(), swatch: Swatch::Area(SHADE_GREY, SHADE_ALPHA) });
     }
+    for b in chart.bands.iter().filter(|b| !b.name.is_empty()) {
+        entries.push(LegendEntry { label: b.name.clone(), swatch: Swatch::Area(resolve_color(b.color), BAND_ALPHA) });
+    }
 
     let (w, h) = chart.size;
     let mut svg = String::new();
@@ -205,13 +223,36 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
             &id,
         )?;
         let err = draw_err(&id);
-        ctx.draw_series(
-            shaded
-                .iter()
-                .map(|&(a, b)| Rectangle::new([(a, y_span.lo), (b, y_span.hi)], SHADE_GREY.mix(SHADE_ALPHA).filled())),
-        )
+        ctx.draw_series(shaded.iter().map(|&(a, b)| {
+            Rectangle::new([(a, y_span.lo), (b, y_span.hi)], on_white(SHADE_GREY, SHADE_ALPHA).filled())
+        }))
         .map_err(&err)?;
 
+        let to_y = |v: f64| -> Option<f64> {
+            let v = if chart.y_log { (v > 0.0).then(|| v.log10())? } else { v };
+            v.is_finite().then(|| v.clamp(y_span.lo, y_span.hi))
+        };
+        for band in &chart.bands {
+            let color = on_white(resolve_color(band.color), BAND_ALPHA).filled();
+            let mut run: Vec<(f64, f64, f64)> = Vec::new();
+            let close = |run: &mut Vec<(f64, f64, f64)>, ctx: &mut ChartContext<'_, SVGBackend<'_>, Coord2d>| {
+                if run.len() >= 2 {
+                    let poly: Vec<(f64, f64)> =
+                        run.iter().map(|p| (p.0, p.1)).chain(run.iter().rev().map(|p| (p.0, p.2))).collect();
+                    ctx.draw_series(std::iter::once(Polygon::new(poly, color))).map_err(&err)?;
+                }
+                run.clear();
+                Ok::<(), FigureError>(())
+            };
+            for &(x, lo, hi) in &band.points {
+                let x = if chart.x_log { (x > 0.0).then(|| x.log10()) } else { Some(x) };
+                match (x.filter(|x| x_span.contains(*x)), lo.and_then(to_y), hi.and_then(to_y)) {
+                    (Some(x), Some(a), Some(b)) => run.push((x, a, b)),
+                    _ => close(&mut run, &mut ctx)?,
+                }
+            }
+            close(&mut run, &mut ctx)?;
+        }
         let clip = ClipRect { x: x_span, y: y_span };
         for (s, pts) in chart.series.iter().zip(&series_pts) {
             for run in split_runs(pts.iter().copied()) {
