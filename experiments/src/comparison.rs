@@ -282,9 +282,12 @@ pub fn comparison_table(exp: &Experiment, reports: &[CaseReport]) -> String {
     }
     let _ = writeln!(
         md,
-        "\nLegend: `*` marks a difference whose 95 % interval excludes zero. `n/a`: no value (no valid estimate in the \
-         window, fewer than two runs for an interval, or every paired difference zero, where the two estimators agree \
-         exactly and the test is undefined). A scenario's table lists only the estimators that run it (the observers \
+        "\nLegend: `*` marks a difference whose 95 % interval excludes zero; the interval is about the pooled RMSE, the \
+         Wilcoxon p about the per-run RMSEs, so the two can disagree when a few runs dominate the pooled RMSE. A value \
+         without an interval: fewer than 95 % of the resamples give a value (runs without any estimate in the window). \
+         `n/a`: no value (no valid estimate in the window, or every paired difference zero, where the test is \
+         undefined). `-`: not applicable (the reference against itself). Noise-free cases give the same error on every \
+         run, hence intervals of zero width. A scenario's table lists only the estimators that run it (the observers \
          kalman, corke-flow and active-sfm have no window and skip the n_pc = 10 and 50 repeats; robust-huber and \
          focal-huber skip further cases, see `experiments/compare.toml`). \"valid estimates\": valid estimates over \
          measured point-samples with a full window, all four points. NEES: mean normalised estimation error squared \

@@ -242,6 +242,7 @@ pub fn figure(
             };
             let mut series = Vec::new();
             let mut truth_range = None;
+            let mut clipped = (0usize, 0usize);
             for (k, name) in cases.iter().enumerate() {
                 let r = report(reports, file, name)?;
                 let rows: Vec<_> = r.point(*point).collect();
@@ -256,7 +257,15 @@ pub fn figure(
                         let v = match kind {
                             0 => s.estimate[0],
                             1 => s.estimate[1],
-                            _ => s.error_rms,
+                            // Errors under the floor (exact estimators reach 1e-15 m) are
+                            // drawn at it.
+                            _ => s.error_rms.map(|e| {
+                                clipped.1 += 1;
+                                if e < RMSE_FLOOR_M {
+                                    clipped.0 += 1;
+                                }
+                                e.max(RMSE_FLOOR_M)
+                            }),
                         };
                         (s.time, v)
                     })
@@ -272,20 +281,16 @@ pub fn figure(
                 }
                 series.push(Series::new(r.label.clone(), values, style));
             }
-            // Errors under the floor (exact estimators reach 1e-15 m) are drawn at it.
-            let mut clipped = (0usize, 0usize);
-            if kind == 2 {
-                for s in &mut series {
-                    for (_, v) in s.points.iter_mut() {
-                        if let Some(x) = v.as_mut() {
-                            clipped.1 += 1;
-                            if *x < RMSE_FLOOR_M {
-                                *x = RMSE_FLOOR_M;
-                                clipped.0 += 1;
-                            }
-                        }
-                    }
-                }
+            if clipped.0 > 0 {
+                // A legend line without a swatch.
+                series.push(Series::new(
+                    format!(
+                        "{:.1} % of the values are below {RMSE_FLOOR_M:e} m and drawn at it",
+                        100.0 * clipped.0 as f64 / clipped.1.max(1) as f64
+                    ),
+                    Vec::new(),
+                    SeriesStyle { pattern: crate::figures::LinePattern::None, ..SeriesStyle::default() },
+                ));
             }
             let shaded = cases
                 .first()
@@ -296,13 +301,6 @@ pub fn figure(
                 1 => (
                     "variance of the estimated depth",
                     format!("variance of the estimated depth of point {point} [m²]"),
-                ),
-                _ if clipped.0 > 0 => (
-                    "RMSE of the depth over runs",
-                    format!(
-                        "depth RMSE of point {point} [m] ({:.1} % of values below {RMSE_FLOOR_M:e} m drawn at it)",
-                        100.0 * clipped.0 as f64 / clipped.1.max(1) as f64
-                    ),
                 ),
                 _ => ("RMSE of the depth over runs", format!("depth RMSE of point {point} [m]")),
             };

@@ -296,11 +296,9 @@ mod tests {
         for s in ["Depth of feature 1", "time [s]", "depth z [m]", "real depth", "estimated depth", "image lost"] {
             assert!(svg.contains(s), "missing {s}");
         }
-        // Two shaded bands plus the legend swatch, in the translucent grey.
-        let shade = format!(
-            "opacity=\"{}\" fill=\"#{:02X}{:02X}{:02X}\"",
-            SHADE_ALPHA, SHADE_GREY.0, SHADE_GREY.1, SHADE_GREY.2
-        );
+        // Two shaded bands plus the legend swatch, in the grey pre-blended on white.
+        let c = on_white(SHADE_GREY, SHADE_ALPHA);
+        let shade = format!("fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
         assert_eq!(svg.matches(&shade).count(), 3, "{svg}");
     }
 
