@@ -51,8 +51,8 @@ fn sample_zero_matches_math_md() {
         close(px.y, y[i], 1e-6, "Y");
         close(r.true_depth, z[i], 1e-6, "z");
     }
-    for c in 0..6 {
-        close(rec.rows[0].screw[c], v[c], 1e-6, "v");
+    for (got, want) in rec.rows[0].screw.iter().zip(&v) {
+        close(*got, *want, 1e-6, "v");
     }
 }
 
@@ -62,8 +62,8 @@ fn sample_100_and_400_match_math_md() {
     let at = |k: usize| rec.rows.iter().filter(move |r| r.sample == k);
     let r100: Vec<_> = at(100).collect();
     let pos = [1.912678207, 0.022204497, 0.098345889];
-    for c in 0..3 {
-        close(r100[0].true_state[c], pos[c], 1e-6, "position at k=100");
+    for (got, want) in r100[0].true_state.iter().zip(&pos) {
+        close(*got, *want, 1e-6, "position at k=100");
     }
     let z = [2.117662201, 2.087672122, 2.056218952, 2.086209031];
     for i in 0..4 {
