@@ -3,18 +3,118 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::Case;
+use crate::results::Summary;
 
-/// Summary metrics that sweep figures can plot (columns of the summary CSV).
-pub const METRICS: &[&str] = &[
-    "rmse_m",
-    "final_abs_error_m",
-    "convergence_time_s",
-    "invalid_fraction",
-    "missing_fraction",
-    "success_rate",
-    "reconstruction_rmse_px",
-    "nees",
-];
+/// A per-case summary metric: what summaries compute, figure specs name (`metric = "rmse_m"`)
+/// and the summary CSV's columns are headed by ([`Metric::column`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// RMSE of the summary point's valid estimates in the RMSE window, pooled over runs, m.
+    RmseM,
+    /// Mean over runs of the final `|held depth - true depth|` of the summary point, m.
+    FinalAbsErrorM,
+    /// Median over converged runs of the summary point's convergence time, s.
+    ConvergenceTimeS,
+    /// Invalid estimates over measured point-samples with a full window, all points.
+    InvalidFraction,
+    /// Missing estimates over the same, all points.
+    MissingFraction,
+    /// Runs ending with every feature within 1 px.
+    SuccessRate,
+    /// RMS reconstruction error during losses, all points, px.
+    ReconstructionRmsePx,
+    /// Mean NEES over estimates with a variance, all points.
+    Nees,
+}
+
+/// Which points a metric is computed over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PointSet {
+    /// The experiment's summary point (`summary_point`, default 0; every point if unset).
+    SummaryPoint,
+    /// Every landmark point.
+    AllPoints,
+    /// A property of the whole run.
+    Run,
+}
+
+impl Metric {
+    /// Every metric, in CSV column order.
+    pub const ALL: [Metric; 8] = [
+        Metric::RmseM,
+        Metric::ConvergenceTimeS,
+        Metric::FinalAbsErrorM,
+        Metric::InvalidFraction,
+        Metric::MissingFraction,
+        Metric::SuccessRate,
+        Metric::ReconstructionRmsePx,
+        Metric::Nees,
+    ];
+
+    /// The name used in experiment files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::RmseM => "rmse_m",
+            Metric::FinalAbsErrorM => "final_abs_error_m",
+            Metric::ConvergenceTimeS => "convergence_time_s",
+            Metric::InvalidFraction => "invalid_fraction",
+            Metric::MissingFraction => "missing_fraction",
+            Metric::SuccessRate => "success_rate",
+            Metric::ReconstructionRmsePx => "reconstruction_rmse_px",
+            Metric::Nees => "nees",
+        }
+    }
+
+    /// The points it is computed over.
+    pub fn point_set(self) -> PointSet {
+        match self {
+            Metric::RmseM | Metric::FinalAbsErrorM | Metric::ConvergenceTimeS => PointSet::SummaryPoint,
+            Metric::InvalidFraction | Metric::MissingFraction | Metric::ReconstructionRmsePx | Metric::Nees => {
+                PointSet::AllPoints
+            }
+            Metric::SuccessRate => PointSet::Run,
+        }
+    }
+
+    /// The summary CSV column: the name prefixed by its point set, `point0_rmse_m`,
+    /// `all_points_nees`, `run_success_rate`.
+    pub fn column(self, summary_point: Option<usize>) -> String {
+        match (self.point_set(), summary_point) {
+            (PointSet::SummaryPoint, Some(p)) => format!("point{p}_{}", self.name()),
+            (PointSet::SummaryPoint, None) | (PointSet::AllPoints, _) => format!("all_points_{}", self.name()),
+            (PointSet::Run, _) => format!("run_{}", self.name()),
+        }
+    }
+
+    /// An axis label with units.
+    pub fn label(self) -> &'static str {
+        match self {
+            Metric::RmseM => "depth RMSE [m]",
+            Metric::FinalAbsErrorM => "final depth error [m]",
+            Metric::ConvergenceTimeS => "convergence time [s]",
+            Metric::InvalidFraction => "invalid estimates [fraction]",
+            Metric::MissingFraction => "missing estimates [fraction]",
+            Metric::SuccessRate => "runs ending within 1 px [fraction]",
+            Metric::ReconstructionRmsePx => "reconstruction RMS error [px]",
+            Metric::Nees => "NEES",
+        }
+    }
+
+    /// Its value in a summary.
+    pub fn value(self, s: &Summary) -> Option<f64> {
+        match self {
+            Metric::RmseM => s.rmse_m,
+            Metric::FinalAbsErrorM => s.final_abs_error_m,
+            Metric::ConvergenceTimeS => s.convergence_time_s,
+            Metric::InvalidFraction => s.invalid_fraction,
+            Metric::MissingFraction => s.missing_fraction,
+            Metric::SuccessRate => Some(s.success_rate),
+            Metric::ReconstructionRmsePx => s.reconstruction_rmse_px,
+            Metric::Nees => s.nees,
+        }
+    }
+}
 
 /// One figure to draw from an experiment's records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,6 +164,20 @@ pub enum FigureSpec {
         title: Option<String>,
         /// The case.
         case: String,
+        /// Time range `[start, end]` to zoom on, s; default the whole run.
+        #[serde(default)]
+        time_range: Option<[f64; 2]>,
+    },
+    /// Distance between the reconstructed (eqs. 8-10) and the real feature of every
+    /// point during the losses, on a log axis.
+    ReconstructionError {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The case.
+        case: String,
     },
     /// Monte-Carlo mean of the estimate of one point against time, one line per case, with
     /// the real depth (Fig. 4(c), 4(e)).
@@ -78,6 +192,24 @@ pub enum FigureSpec {
         /// Point index.
         #[serde(default)]
         point: usize,
+    },
+    /// Median over runs of the estimate of one point against time with its interquartile
+    /// band, one colour per case, with the real depth; medians outside the y range are
+    /// marked at the border (the companion of Fig. 4(c) a reader looks at first).
+    DepthBand {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The cases.
+        cases: Vec<String>,
+        /// Point index.
+        #[serde(default)]
+        point: usize,
+        /// Fixed depth range `[low, high]`, m; default around the real depth.
+        #[serde(default)]
+        y_range: Option<[f64; 2]>,
     },
     /// Monte-Carlo variance of the estimate against time (Fig. 4(d)).
     DepthVariance {
@@ -112,13 +244,16 @@ pub enum FigureSpec {
         /// Title.
         #[serde(default)]
         title: Option<String>,
-        /// Summary metric (see [`METRICS`]).
-        metric: String,
+        /// Summary metric.
+        metric: Metric,
         /// Grid axis on x.
         x_axis: String,
         /// Grid axis whose values give the lines; absent for a single line.
         #[serde(default)]
         line_axis: Option<String>,
+        /// Logarithmic x axis.
+        #[serde(default)]
+        x_log: bool,
         /// Logarithmic y axis.
         #[serde(default)]
         y_log: bool,
@@ -131,7 +266,7 @@ pub enum FigureSpec {
         #[serde(default)]
         title: Option<String>,
         /// Summary metric.
-        metric: String,
+        metric: Metric,
         /// Grid axis on x.
         x_axis: String,
         /// Grid axis on y.
@@ -147,7 +282,9 @@ impl FigureSpec {
             | FigureSpec::ImagePlane { file, .. }
             | FigureSpec::DepthTime { file, .. }
             | FigureSpec::FeaturesTime { file, .. }
+            | FigureSpec::ReconstructionError { file, .. }
             | FigureSpec::DepthMean { file, .. }
+            | FigureSpec::DepthBand { file, .. }
             | FigureSpec::DepthVariance { file, .. }
             | FigureSpec::RmseTime { file, .. }
             | FigureSpec::SweepLines { file, .. }
@@ -189,21 +326,23 @@ impl FigureSpec {
                 Err((key.into(), format!("no grid axis `{a}`; axes: {}", axes.join(", "))))
             }
         };
-        let metric = |m: &str| -> Result<(), (String, String)> {
-            if METRICS.contains(&m) {
-                Ok(())
-            } else {
-                Err(("metric".into(), format!("unknown metric `{m}`; one of {}", METRICS.join(", "))))
-            }
-        };
         match self {
             FigureSpec::Trajectory3d { case: c, .. }
             | FigureSpec::ImagePlane { case: c, .. }
-            | FigureSpec::FeaturesTime { case: c, .. } => {
+            | FigureSpec::ReconstructionError { case: c, .. } => {
                 case(c, "case")?;
+            }
+            FigureSpec::FeaturesTime { case: c, time_range, .. } => {
+                case(c, "case")?;
+                if let Some([a, b]) = time_range {
+                    if !(a.is_finite() && b.is_finite() && a < b) {
+                        return Err(("time_range".into(), format!("needs start < end, got [{a}, {b}]")));
+                    }
+                }
             }
             FigureSpec::DepthTime { case: c, point, .. } => point_ok(case(c, "case")?, *point)?,
             FigureSpec::DepthMean { cases: cs, point, .. }
+            | FigureSpec::DepthBand { cases: cs, point, .. }
             | FigureSpec::DepthVariance { cases: cs, point, .. }
             | FigureSpec::RmseTime { cases: cs, point, .. } => {
                 if cs.is_empty() {
@@ -213,15 +352,13 @@ impl FigureSpec {
                     point_ok(case(c, "cases")?, *point)?;
                 }
             }
-            FigureSpec::SweepLines { metric: m, x_axis, line_axis, .. } => {
-                metric(m)?;
+            FigureSpec::SweepLines { x_axis, line_axis, .. } => {
                 axis(x_axis, "x_axis")?;
                 if let Some(l) = line_axis {
                     axis(l, "line_axis")?;
                 }
             }
-            FigureSpec::Heatmap { metric: m, x_axis, y_axis, .. } => {
-                metric(m)?;
+            FigureSpec::Heatmap { x_axis, y_axis, .. } => {
                 axis(x_axis, "x_axis")?;
                 axis(y_axis, "y_axis")?;
             }

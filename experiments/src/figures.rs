@@ -31,11 +31,10 @@ mod trajectory3d;
 
 pub use heatmap::{render_heatmap, Heatmap};
 pub use image_plane::{render_image_plane_chart, ImagePlaneChart, TrajectorySet};
-pub use line::{render_line_chart, LineChart, Series};
+pub use line::{render_line_chart, Band, LineChart, Series};
 pub use trajectory3d::{render_trajectory3d_chart, CameraPose, Path3d, Trajectory3dChart};
 
 use plotters::coord::Shift;
-use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -106,6 +105,8 @@ pub enum LinePattern {
     Dashed,
     /// Short dots (2 px on, 4 px off).
     Dotted,
+    /// No line: the series' markers only.
+    None,
 }
 
 /// Marker drawn at data points.
@@ -157,6 +158,14 @@ impl SeriesStyle {
     /// Same style, dashed.
     pub fn dashed(mut self) -> Self {
         self.pattern = LinePattern::Dashed;
+        self
+    }
+
+    /// Markers only, no line.
+    pub fn markers_only(mut self, marker: Marker) -> Self {
+        self.pattern = LinePattern::None;
+        self.marker = Some(marker);
+        self.marker_every = 1;
         self
     }
 
@@ -220,6 +229,7 @@ const DESIRED_GREEN: RGBColor = RGBColor(0, 150, 40);
 const GRID_GREY: RGBColor = RGBColor(215, 215, 215);
 const SHADE_GREY: RGBColor = RGBColor(150, 150, 150);
 const SHADE_ALPHA: f64 = 0.3;
+const BAND_ALPHA: f64 = 0.25;
 const NOTE_GREY: RGBColor = RGBColor(110, 110, 110);
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
@@ -258,8 +268,100 @@ fn resolve_color(c: SeriesColor) -> RGBColor {
     }
 }
 
+/// `c` at opacity `alpha` over white, as an opaque colour: converters that ignore opacity
+/// (ImageMagick's internal renderer) then draw the same picture as browsers.
+fn on_white(c: RGBColor, alpha: f64) -> RGBColor {
+    let mix = |v: u8| (alpha * v as f64 + (1.0 - alpha) * 255.0).round().clamp(0.0, 255.0) as u8;
+    RGBColor(mix(c.0), mix(c.1), mix(c.2))
+}
+
 fn stroke_width(style: &SeriesStyle) -> u32 {
     style.width.clamp(1, 8)
+}
+
+/// Added to a stroke width drawn through plotters to mark its dash pattern; [`tidy_svg`]
+/// turns the mark into `stroke-dasharray` (plotters itself draws every dash as its own
+/// element). Real widths are at most 8, so a mark cannot be mistaken for a width.
+const DASH_MARK: u32 = 100;
+const DOT_MARK: u32 = 200;
+
+/// The dash pattern of a line, as `stroke-dasharray`.
+fn dasharray(pattern: LinePattern) -> Option<&'static str> {
+    match pattern {
+        LinePattern::Solid | LinePattern::None => None,
+        LinePattern::Dashed => Some("9 5"),
+        LinePattern::Dotted => Some("2 4"),
+    }
+}
+
+/// The plotters stroke of a series, its dash pattern marked in the width.
+fn series_stroke(style: &SeriesStyle) -> ShapeStyle {
+    let mark = match style.pattern {
+        LinePattern::Solid | LinePattern::None => 0,
+        LinePattern::Dashed => DASH_MARK,
+        LinePattern::Dotted => DOT_MARK,
+    };
+    resolve_color(style.color).stroke_width(stroke_width(style) + mark)
+}
+
+/// Finishes plotters' SVG: dash marks become `stroke-dasharray`, the default
+/// `opacity="1"` goes (ImageMagick fills a `fill="none"` shape black when an `opacity`
+/// follows it, so an unfilled shape's opacity is written as `stroke-opacity`), font sizes
+/// get one decimal, and `overlay` (data paths with sub-pixel coordinates) goes on top.
+fn tidy_svg(svg: &str, overlay: &str) -> String {
+    let mut out = String::with_capacity(svg.len() + overlay.len());
+    for line in svg.lines() {
+        if line == "</svg>" {
+            out.push_str(overlay);
+        }
+        let mut l = line.replace(" opacity=\"1\"", "");
+        if l.contains("fill=\"none\"") {
+            l = l.replace(" opacity=\"", " stroke-opacity=\"");
+        } else if l.contains(" opacity=\"") {
+            // ImageMagick ignores `opacity` on filled shapes; `fill-opacity` both read.
+            l = l.replace(" opacity=\"", " fill-opacity=\"");
+        }
+        if l.starts_with("<polygon") && !l.contains(" stroke=") {
+            l = l.replacen("<polygon", "<polygon stroke=\"none\"", 1);
+        }
+        // `rotate(a, x, y)` is not understood by ImageMagick: the same transform spelled
+        // with translations is.
+        if let Some(i) = l.find("transform=\"rotate(") {
+            let start = i + "transform=\"rotate(".len();
+            if let Some(len) = l[start..].find(')') {
+                let args: Vec<&str> = l[start..start + len].split(',').map(str::trim).collect();
+                if let [a, x, y] = args[..] {
+                    let t = format!("translate({x}, {y}) rotate({a}) translate(-{x}, -{y})");
+                    l = format!("{}transform=\"{t}{}", &l[..i], &l[start + len + 1..]);
+                }
+            }
+        }
+        if let Some(i) = l.find(" stroke-width=\"") {
+            let start = i + " stroke-width=\"".len();
+            if let Some(len) = l[start..].find('"') {
+                if let Ok(w) = l[start..start + len].parse::<u32>() {
+                    let (w, dash) = match w {
+                        w if w >= DOT_MARK => (w - DOT_MARK, dasharray(LinePattern::Dotted)),
+                        w if w >= DASH_MARK => (w - DASH_MARK, dasharray(LinePattern::Dashed)),
+                        w => (w, None),
+                    };
+                    let extra = dash.map_or(String::new(), |d| format!(" stroke-dasharray=\"{d}\""));
+                    l = format!("{}{w}\"{extra}{}", &l[..start], &l[start + len + 1..]);
+                }
+            }
+        }
+        if let Some(i) = l.find(" font-size=\"") {
+            let start = i + " font-size=\"".len();
+            if let Some(len) = l[start..].find('"') {
+                if let Ok(v) = l[start..start + len].parse::<f64>() {
+                    l = format!("{}{v:.1}{}", &l[..start], &l[start + len..]);
+                }
+            }
+        }
+        out.push_str(&l);
+        out.push('\n');
+    }
+    out
 }
 
 fn text_style(size: f64, color: RGBColor) -> TextStyle<'static> {
@@ -534,12 +636,22 @@ fn log_ticks(span: Span, target: usize) -> Ticks {
     Ticks { values, labels }
 }
 
+/// `10^k` as a label: 0.1, 1 and 10 as numbers, other powers as 10 with a superscript
+/// exponent (10⁻³, 10⁴).
 fn power_of_ten_label(k: f64) -> String {
-    if (-3.0..=5.0).contains(&k) {
-        format_value(10f64.powf(k), 3)
-    } else {
-        format!("1e{}", k as i64)
+    let k = k.round() as i64;
+    if (-1..=1).contains(&k) {
+        return format_value(10f64.powi(k as i32), 3);
     }
+    let digits: String = k
+        .to_string()
+        .chars()
+        .map(|c| match c {
+            '-' => '⁻',
+            d => ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'][d.to_digit(10).unwrap_or(0) as usize],
+        })
+        .collect();
+    format!("10{digits}")
 }
 
 /// Formats a single value with `sig` significant digits, trimming trailing zeros; switches
@@ -844,13 +956,15 @@ fn draw_swatch(root: &Area, swatch: Swatch, (x0, x1): (i32, i32), cy: i32, chart
     let xm = (x0 + x1) / 2;
     match swatch {
         Swatch::Line(style) => {
-            draw_pixel_line(root, &[(x0, cy), (x1, cy)], &style, chart)?;
+            if style.pattern != LinePattern::None {
+                draw_pixel_line(root, &[(x0, cy), (x1, cy)], &style, chart)?;
+            }
             if let Some(m) = style.marker {
                 draw_marker(root, m, (xm, cy), resolve_color(style.color), &style, chart)?;
             }
         }
         Swatch::Area(c, alpha) => {
-            root.draw(&Rectangle::new([(x0, cy - 7), (x1, cy + 7)], c.mix(alpha).filled())).map_err(&err)?;
+            root.draw(&Rectangle::new([(x0, cy - 7), (x1, cy + 7)], on_white(c, alpha).filled())).map_err(&err)?;
         }
         Swatch::CrossMark(c) => {
             root.draw(&Cross::new((xm, cy), 6, c.stroke_width(2))).map_err(&err)?;
@@ -875,14 +989,7 @@ fn draw_swatch(root: &Area, swatch: Swatch, (x0, x1): (i32, i32), cy: i32, chart
 
 /// Line in backend pixels with the series' pattern (used for legend samples).
 fn draw_pixel_line(root: &Area, pts: &[(i32, i32)], style: &SeriesStyle, chart: &str) -> Result<(), FigureError> {
-    let shape = resolve_color(style.color).stroke_width(stroke_width(style));
-    let err = draw_err(chart);
-    match style.pattern {
-        LinePattern::Solid => root.draw(&PathElement::new(pts.to_vec(), shape)),
-        LinePattern::Dashed => root.draw(&DashedPathElement::new(pts.iter().copied(), 9, 5, shape)),
-        LinePattern::Dotted => root.draw(&DashedPathElement::new(pts.iter().copied(), 2, 4, shape)),
-    }
-    .map_err(err)
+    root.draw(&PathElement::new(pts.to_vec(), series_stroke(style))).map_err(draw_err(chart))
 }
 
 /// Draws a marker centred at a pixel position.
@@ -1086,30 +1193,59 @@ fn finish_chart2d(
     root.present().map_err(draw_err(chart))
 }
 
-/// Draws a clipped polyline (data coordinates) in the given style, plus its markers. Runs
-/// that reduce to a single point are drawn as a dot so isolated samples stay visible.
+/// Draws a clipped polyline (data coordinates) in the given style, plus its markers. The
+/// line goes into `overlay` as an SVG path with coordinates to 0.1 px (plotters rounds to
+/// whole pixels, which zig-zags when zoomed). Runs that reduce to a single point are drawn
+/// as a dot so isolated samples stay visible.
 fn draw_data_polyline(
     chart_ctx: &mut ChartContext<'_, SVGBackend<'_>, Coord2d>,
     points: &[(f64, f64)],
     style: &SeriesStyle,
     clip: &ClipRect,
+    overlay: &mut String,
     chart: &str,
 ) -> Result<(), FigureError> {
+    use std::fmt::Write as _;
     let err = draw_err(chart);
     let color = resolve_color(style.color);
-    let shape = color.stroke_width(stroke_width(style));
-    for run in clip_polyline(points, clip) {
+    // The same map as `TickedAxis::map` on plotters' pixel range, without rounding.
+    let (xr, yr) = chart_ctx.plotting_area().get_pixel_range();
+    let (xs, ys) = {
+        let spec = chart_ctx.plotting_area().as_coord_spec();
+        (spec.x_spec().span, spec.y_spec().span)
+    };
+    let (x0, x1) = (xr.start as f64, (xr.end - 1) as f64);
+    let (y0, y1) = ((yr.end - 1) as f64, yr.start as f64);
+    let to_px =
+        |(x, y): (f64, f64)| (x0 + (x - xs.lo) / xs.width() * (x1 - x0), y0 + (y - ys.lo) / ys.width() * (y1 - y0));
+    let runs = if style.pattern == LinePattern::None { Vec::new() } else { clip_polyline(points, clip) };
+    for run in runs {
         if run.len() == 1 {
             let r = 1 + stroke_width(style);
             chart_ctx.draw_series(std::iter::once(Circle::new(run[0], r, color.filled()))).map_err(&err)?;
             continue;
         }
-        match style.pattern {
-            LinePattern::Solid => chart_ctx.draw_series(LineSeries::new(run.iter().copied(), shape)),
-            LinePattern::Dashed => chart_ctx.draw_series(DashedLineSeries::new(run.iter().copied(), 9, 5, shape)),
-            LinePattern::Dotted => chart_ctx.draw_series(DashedLineSeries::new(run.iter().copied(), 2, 4, shape)),
+        overlay.push_str("<path d=\"");
+        let mut last = None;
+        for (k, p) in run.iter().enumerate() {
+            let (px, py) = to_px(*p);
+            let cell = ((px * 10.0).round() as i64, (py * 10.0).round() as i64);
+            if last == Some(cell) {
+                continue;
+            }
+            last = Some(cell);
+            let _ = write!(overlay, "{}{:.1},{:.1}", if k == 0 { "M" } else { " L" }, px, py);
         }
-        .map_err(&err)?;
+        let RGBColor(r, g, b) = color;
+        let _ = write!(
+            overlay,
+            "\" fill=\"none\" stroke=\"#{r:02X}{g:02X}{b:02X}\" stroke-width=\"{}\" stroke-linejoin=\"round\"",
+            stroke_width(style)
+        );
+        if let Some(d) = dasharray(style.pattern) {
+            let _ = write!(overlay, " stroke-dasharray=\"{d}\"");
+        }
+        overlay.push_str("/>\n");
     }
     if let Some(marker) = style.marker {
         let every = style.marker_every.max(1);
@@ -1125,17 +1261,126 @@ fn draw_data_polyline(
     Ok(())
 }
 
-/// Test helper: a rendered chart is an SVG with no NaN or infinity in it.
+/// The largest SVG a figure may be, bytes.
+pub const MAX_SVG_BYTES: usize = 150 * 1024;
+
+/// Checks a figure's SVG: at most [`MAX_SVG_BYTES`], well-formed XML (balanced tags,
+/// quoted attributes), no NaN or infinity, every `<text>` anchored inside the canvas, and
+/// no unfilled shape with an `opacity` (ImageMagick fills it black). The error says what
+/// is wrong and where.
+pub fn check_svg(svg: &str) -> Result<(), String> {
+    if svg.len() > MAX_SVG_BYTES {
+        return Err(format!("{} bytes, more than {MAX_SVG_BYTES}", svg.len()));
+    }
+    check_svg_structure(svg)
+}
+
+/// [`check_svg`] without the size cap (for stress inputs far beyond any real figure).
+fn check_svg_structure(svg: &str) -> Result<(), String> {
+    for bad in ["NaN", "inf\"", "\"inf", "Infinity"] {
+        if svg.contains(bad) {
+            return Err(format!("contains `{bad}`"));
+        }
+    }
+    let attr = |tag: &str, name: &str| -> Option<f64> {
+        let key = format!(" {name}=\"");
+        let start = tag.find(&key)? + key.len();
+        tag[start..].split('"').next()?.parse().ok()
+    };
+    let mut stack: Vec<&str> = Vec::new();
+    let mut canvas = None;
+    let mut rest = svg;
+    while let Some(open) = rest.find('<') {
+        let after = &rest[open + 1..];
+        let close = after.find('>').ok_or("a tag is not closed")?;
+        let tag = &after[..close];
+        rest = &after[close + 1..];
+        if tag.starts_with('?') || tag.starts_with('!') {
+            continue;
+        }
+        if !tag.matches('"').count().is_multiple_of(2) {
+            return Err(format!("unbalanced quotes in <{tag}>"));
+        }
+        if let Some(name) = tag.strip_prefix('/') {
+            match stack.pop() {
+                Some(open) if open == name.trim() => continue,
+                other => return Err(format!("</{name}> closes <{}>", other.unwrap_or("nothing"))),
+            }
+        }
+        let name = tag.split_whitespace().next().unwrap_or("").trim_end_matches('/');
+        if name == "svg" {
+            canvas = Some((
+                attr(tag, "width").ok_or("<svg> has no width")?,
+                attr(tag, "height").ok_or("<svg> has no height")?,
+            ));
+        }
+        if tag.contains("fill=\"none\"") && tag.contains(" opacity=") {
+            return Err(format!("unfilled shape with an opacity: <{tag}>"));
+        }
+        if name == "text" {
+            let (w, h) = canvas.ok_or("<text> before <svg>")?;
+            let (x, y) = (attr(tag, "x").unwrap_or(0.0), attr(tag, "y").unwrap_or(0.0));
+            if !(0.0..=w).contains(&x) || !(0.0..=h).contains(&y) {
+                return Err(format!("text at ({x}, {y}) outside the {w}x{h} canvas"));
+            }
+        }
+        if !tag.ends_with('/') {
+            stack.push(name);
+        }
+    }
+    match stack.last() {
+        None => Ok(()),
+        Some(open) => Err(format!("<{open}> is never closed")),
+    }
+}
+
+/// Test helper: a rendered chart passes [`check_svg`].
 #[cfg(test)]
 fn assert_clean(svg: &str) {
     assert!(svg.starts_with("<svg"), "{}", &svg[..svg.len().min(80)]);
-    assert!(!svg.contains("NaN"));
-    assert!(!svg.contains("inf"));
+    if let Err(e) = check_svg_structure(svg) {
+        panic!("{e}");
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn svg_check_catches_what_converters_and_readers_trip_on() {
+        let ok = "<svg width=\"100\" height=\"50\">\n<text x=\"10\" y=\"20\">a</text>\n<path d=\"M1,2\"/>\n</svg>\n";
+        check_svg(ok).unwrap();
+        assert!(check_svg(&ok.replace("x=\"10\"", "x=\"120\"")).unwrap_err().contains("outside"));
+        assert!(check_svg(&ok.replace("</text>", "")).is_err());
+        assert!(check_svg(&ok.replace("d=\"M1,2\"", "fill=\"none\" opacity=\"1\"")).unwrap_err().contains("opacity"));
+        assert!(check_svg(&ok.replace("M1,2", "MNaN,2")).is_err());
+        assert!(check_svg(&format!("{ok}{}", " ".repeat(MAX_SVG_BYTES))).unwrap_err().contains("bytes"));
+    }
+
+    /// Every figure in the repository's `figures/` passes the checks (regenerate them with
+    /// `cargo run --release -- reproduce`).
+    #[test]
+    fn committed_figures_pass_the_svg_checks() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../figures");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            // scaling.svg is drawn by the `scaling` binary from criterion's benchmark data,
+            // which `reproduce` does not regenerate; the check applies once it is redrawn.
+            if path.extension().is_some_and(|e| e == "svg") && !path.ends_with("scaling.svg") {
+                let svg = std::fs::read_to_string(&path).unwrap();
+                check_svg(&svg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert!(
+                    !svg.contains("<line") || svg.matches("<line").count() < 200,
+                    "{}: dashes as lines",
+                    path.display()
+                );
+                n += 1;
+            }
+        }
+        assert!(n >= 20, "only {n} figures");
+    }
 
     #[test]
     fn format_value_is_readable() {
@@ -1164,12 +1409,12 @@ mod tests {
     #[test]
     fn log_ticks_cover_decades_and_narrow_spans() {
         let t = log_ticks(Span { lo: -3.2, hi: 1.5 }, 6);
-        assert_eq!(t.labels, vec!["0.001", "0.01", "0.1", "1", "10"]);
+        assert_eq!(t.labels, vec!["10⁻³", "10⁻²", "0.1", "1", "10"]);
         let t = log_ticks(Span { lo: 0.3, hi: 0.7 }, 6);
         assert!(t.values.len() >= 2, "{:?}", t);
         let t = log_ticks(Span { lo: -12.0, hi: 12.0 }, 6);
         assert!(t.values.len() <= 13);
-        assert!(t.labels.contains(&"1e-12".to_string()));
+        assert!(t.labels.contains(&"10⁻¹²".to_string()), "{:?}", t.labels);
     }
 
     #[test]

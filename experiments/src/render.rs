@@ -1,15 +1,16 @@
 //! Figures from records and reports: each [`FigureSpec`] becomes chart data for
 //! [`crate::figures`].
 
+use vsloss_core::estimator::{DepthEstimate, NoEstimate};
 use vsloss_core::record::{Row, RunRecorder};
 use vsloss_core::simulation::FeatureSource;
 
 use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
-use crate::figspec::FigureSpec;
+use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
-    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, CameraPose, Heatmap,
-    ImagePlaneChart, LineChart, Path3d, Series, SeriesStyle, Trajectory3dChart, TrajectorySet,
+    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, Band, CameraPose, Heatmap,
+    ImagePlaneChart, LineChart, Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
 };
 use crate::results::CaseReport;
 
@@ -80,20 +81,47 @@ pub fn figure(
             let rows = point_rows(rec, *point);
             let truth: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, Some(r.true_depth))).collect();
             let est: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.estimate.depth())).collect();
+            let held: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.held_depth)).collect();
             let pred: Vec<(f64, Option<f64>)> = rows
                 .iter()
                 .map(|r| (r.time, if r.source == FeatureSource::Predicted { r.held_depth } else { None }))
                 .collect();
+            // Accepted: a valid estimate. Rejected: an estimate was attempted (measured,
+            // full window) and refused by the estimator's rules.
+            let accepted = rows.iter().filter(|r| r.estimate.depth().is_some()).count();
+            let rejected = rows
+                .iter()
+                .filter(|r| {
+                    matches!(
+                        r.estimate,
+                        DepthEstimate::Missing(
+                            NoEstimate::DegenerateMotion
+                                | NoEstimate::Rejected
+                                | NoEstimate::SolverFailure
+                                | NoEstimate::Invalid
+                        )
+                    )
+                })
+                .count();
             let mut series = vec![
-                Series::new("real depth", truth, SeriesStyle::palette(0).with_width(2)),
-                Series::new(format!("estimated ({})", c.estimator.name), est, SeriesStyle::palette(1)),
+                Series::new("real depth", truth, SeriesStyle::rgb(0, 0, 0).with_width(2)),
+                Series::new(
+                    "depth held by Algorithm 1 (used by the predictor and L)",
+                    held,
+                    SeriesStyle::palette(0).with_width(2),
+                ),
+                Series::new(
+                    format!("{} estimates: {accepted} accepted, {rejected} rejected", c.estimator.name),
+                    est,
+                    SeriesStyle::palette(1).markers_only(crate::figures::Marker::Circle),
+                ),
             ];
             let windows = loss_windows(c, Some(*point));
             if !windows.is_empty() {
                 series.push(Series::new(
                     "predicted, eq. 10 (image lost)",
                     pred,
-                    SeriesStyle::palette(2).dashed().with_width(2),
+                    SeriesStyle::palette(3).dashed().with_width(2),
                 ));
             }
             let chart = LineChart {
@@ -107,7 +135,40 @@ pub fn figure(
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
         }
-        FigureSpec::FeaturesTime { title, case, .. } => {
+        FigureSpec::ReconstructionError { title, case, .. } => {
+            let (rec, c) = records(exp, file, case, recs)?;
+            let n = c.spec.scenario.landmark.len();
+            let series = (0..n)
+                .map(|i| {
+                    let pts = point_rows(rec, i)
+                        .iter()
+                        .map(|r| {
+                            let e = match (r.source, r.predicted, r.true_pixel) {
+                                (FeatureSource::Predicted, Some(p), Some(t)) => Some(p.distance(&t)),
+                                _ => None,
+                            };
+                            (r.time, e)
+                        })
+                        .collect();
+                    Series::new(format!("point {i}"), pts, SeriesStyle::palette(i))
+                })
+                .collect();
+            let windows = loss_windows(c, None);
+            let (lo, hi) =
+                windows.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), w| (a.min(w.0), b.max(w.1)));
+            let chart = LineChart {
+                title: title.clone().unwrap_or_else(|| format!("reconstruction error, {}", c.label)),
+                x_label: "time [s]".into(),
+                y_label: "|reconstructed - real feature| [px]".into(),
+                series,
+                y_log: true,
+                x_range: (lo < hi).then_some((lo - 0.25, hi + 0.25)),
+                shaded: windows,
+                ..LineChart::default()
+            };
+            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+        }
+        FigureSpec::FeaturesTime { title, case, time_range, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
             let n = c.spec.scenario.landmark.len();
             let mut series = Vec::new();
@@ -143,9 +204,10 @@ pub fn figure(
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| format!("features, {}", c.label)),
                 x_label: "time [s]".into(),
-                y_label: "feature coordinate X (solid), Y (dotted) [px]".into(),
+                y_label: "feature X (solid), Y (dotted) from the principal point [px]".into(),
                 series,
                 shaded: loss_windows(c, None),
+                x_range: time_range.map(|[a, b]| (a, b)),
                 ..LineChart::default()
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
@@ -180,6 +242,7 @@ pub fn figure(
             };
             let mut series = Vec::new();
             let mut truth_range = None;
+            let mut clipped = (0usize, 0usize);
             for (k, name) in cases.iter().enumerate() {
                 let r = report(reports, file, name)?;
                 let rows: Vec<_> = r.point(*point).collect();
@@ -194,22 +257,50 @@ pub fn figure(
                         let v = match kind {
                             0 => s.estimate[0],
                             1 => s.estimate[1],
-                            _ => s.error_rms,
+                            // Errors under the floor (exact estimators reach 1e-15 m) are
+                            // drawn at it.
+                            _ => s.error_rms.map(|e| {
+                                clipped.1 += 1;
+                                if e < RMSE_FLOOR_M {
+                                    clipped.0 += 1;
+                                }
+                                e.max(RMSE_FLOOR_M)
+                            }),
                         };
                         (s.time, v)
                     })
                     .collect();
-                let mut style = SeriesStyle::palette(k + 1);
-                if k >= 3 {
+                // An estimator identical to an earlier one on every sample joins its entry.
+                if let Some(same) = series.iter_mut().skip(usize::from(kind == 0)).find(|s| s.points == values) {
+                    same.name = format!("{} = {}", same.name, r.label);
+                    continue;
+                }
+                let mut style = SeriesStyle::palette(series.len() + usize::from(kind != 0));
+                if series.len() >= 4 {
                     style = style.dashed();
                 }
                 series.push(Series::new(r.label.clone(), values, style));
             }
+            if clipped.0 > 0 {
+                // A legend line without a swatch.
+                series.push(Series::new(
+                    format!(
+                        "{:.1} % of the values are below {RMSE_FLOOR_M:e} m and drawn at it",
+                        100.0 * clipped.0 as f64 / clipped.1.max(1) as f64
+                    ),
+                    Vec::new(),
+                    SeriesStyle { pattern: crate::figures::LinePattern::None, ..SeriesStyle::default() },
+                ));
+            }
+            let shaded = cases
+                .first()
+                .and_then(|n| exp.cases.iter().find(|c| &c.name == n))
+                .map_or(Vec::new(), |c| loss_windows(c, Some(*point)));
             let (default_title, y_label) = match kind {
                 0 => ("mean of the estimated depth", format!("mean estimated depth of point {point} [m]")),
                 1 => (
                     "variance of the estimated depth",
-                    format!("variance of the estimated depth of point {point} [m^2]"),
+                    format!("variance of the estimated depth of point {point} [m²]"),
                 ),
                 _ => ("RMSE of the depth over runs", format!("depth RMSE of point {point} [m]")),
             };
@@ -220,11 +311,60 @@ pub fn figure(
                 series,
                 y_log: kind != 0,
                 y_range: if kind == 0 { truth_range } else { None },
+                x_range: Some((0.0, duration(exp, cases))),
+                shaded,
                 ..LineChart::default()
             };
             render_line_chart(&chart).map_err(|e| fig_err(file, e))
         }
-        FigureSpec::SweepLines { title, metric, x_axis, line_axis, y_log, .. } => {
+        FigureSpec::DepthBand { title, cases, point, y_range, .. } => {
+            let mut series = Vec::new();
+            let mut bands = Vec::new();
+            let mut truth_range = None;
+            let mut outside = Vec::new();
+            for (k, name) in cases.iter().enumerate() {
+                let r = report(reports, file, name)?;
+                let rows: Vec<_> = r.point(*point).collect();
+                if k == 0 {
+                    let truth: Vec<(f64, Option<f64>)> = rows.iter().map(|s| (s.time, s.true_depth)).collect();
+                    truth_range =
+                        y_range.map(|[a, b]| (a, b)).or_else(|| depth_range(rows.iter().filter_map(|s| s.true_depth)));
+                    series.push(Series::new("real depth", truth, SeriesStyle::rgb(0, 0, 0).with_width(2)));
+                }
+                bands.push(Band {
+                    name: String::new(),
+                    points: rows.iter().map(|s| (s.time, s.estimate[3], s.estimate[4])).collect(),
+                    color: SeriesColor::Palette(k + 1),
+                });
+                let median: Vec<(f64, Option<f64>)> = rows.iter().map(|s| (s.time, s.estimate[2])).collect();
+                if let Some((lo, hi)) = truth_range {
+                    outside.extend(median.iter().filter_map(|&(t, v)| {
+                        let v = v?;
+                        (v > hi || v < lo).then_some((t, Some(v.clamp(lo, hi))))
+                    }));
+                }
+                series.push(Series::new(format!("{}: median, IQR band", r.label), median, SeriesStyle::palette(k + 1)));
+            }
+            if !outside.is_empty() {
+                series.push(Series::new(
+                    format!("median outside the axis ({} samples), at the border", outside.len()),
+                    outside,
+                    SeriesStyle::rgb(0, 0, 0).markers_only(crate::figures::Marker::Triangle),
+                ));
+            }
+            let chart = LineChart {
+                title: title.clone().unwrap_or_else(|| "median and interquartile range of the estimated depth".into()),
+                x_label: "time [s]".into(),
+                y_label: format!("estimated depth of point {point} [m]"),
+                series,
+                bands,
+                y_range: truth_range,
+                x_range: Some((0.0, duration(exp, cases))),
+                ..LineChart::default()
+            };
+            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+        }
+        FigureSpec::SweepLines { title, metric, x_axis, line_axis, x_log, y_log, .. } => {
             let axis_values = |key: &str| -> Vec<String> {
                 exp.axes.iter().find(|a| a.key == key).map(|a| a.values.clone()).unwrap_or_default()
             };
@@ -245,15 +385,15 @@ pub fn figure(
                             r.grid.iter().any(|(a, v)| a == x_axis && v == xv)
                                 && line_axis.as_ref().is_none_or(|l| r.grid.iter().any(|(a, v)| a == l && v == lv))
                         })
-                        .filter_map(|r| r.summary.metric(metric))
+                        .filter_map(|r| metric.value(&r.summary))
                         .collect();
-                    let x = numeric.as_ref().map_or(xi as f64, |n| n[xi]);
+                    let x = numeric.as_ref().map_or(xi as f64, |n| axis_scale(x_axis) * n[xi]);
                     let y = (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64);
                     pts.push((x, y));
                 }
                 let name = match line_axis {
-                    Some(l) => format!("{} = {lv}", l.rsplit('.').next().unwrap_or(l)),
-                    None => metric.clone(),
+                    Some(l) => axis_value_label(l, lv),
+                    None => metric.label().to_string(),
                 };
                 series.push(Series::new(
                     name,
@@ -262,10 +402,11 @@ pub fn figure(
                 ));
             }
             let chart = LineChart {
-                title: title.clone().unwrap_or_else(|| format!("{metric} against {x_axis}")),
-                x_label: if numeric.is_some() { x_axis.clone() } else { format!("{x_axis} (index)") },
-                y_label: metric.clone(),
+                title: title.clone().unwrap_or_else(|| format!("{} against {}", metric.label(), axis_label(x_axis))),
+                x_label: if numeric.is_some() { axis_label(x_axis) } else { format!("{} (index)", axis_label(x_axis)) },
+                y_label: metric.label().to_string(),
                 series,
+                x_log: *x_log && numeric.is_some(),
                 y_log: *y_log,
                 ..LineChart::default()
             };
@@ -276,8 +417,57 @@ pub fn figure(
             trajectory(file, title.as_deref(), rec, c)
         }
         FigureSpec::Heatmap { title, metric, x_axis, y_axis, .. } => {
-            heatmap(exp, file, title.as_deref(), metric, x_axis, y_axis, reports)
+            heatmap(exp, file, title.as_deref(), *metric, x_axis, y_axis, reports)
         }
+    }
+}
+
+/// Depth errors below this are drawn at it on RMSE charts, m.
+const RMSE_FLOOR_M: f64 = 1e-6;
+
+/// The longest duration of the named cases, s.
+fn duration(exp: &Experiment, cases: &[String]) -> f64 {
+    exp.cases.iter().filter(|c| cases.contains(&c.name)).map(|c| c.spec.scenario.duration).fold(0.0, f64::max)
+}
+
+/// A grid axis as an axis title with units (`sensors.pixel_sigma` is "pixel noise σ [px]").
+fn axis_label(key: &str) -> String {
+    match key {
+        "estimator.n_pc" => "n_pc".into(),
+        "sensors.pixel_sigma" => "pixel noise σ [px]".into(),
+        "sensors.odometry_sigma" => "odometry noise [%]".into(),
+        "sensors.focal_error" => "focal error [%]".into(),
+        "sensors.outlier_probability" => "outlier probability [%]".into(),
+        other => other.rsplit('.').next().unwrap_or(other).to_string(),
+    }
+}
+
+/// The factor from an axis's file value to its displayed value (fractions as per cent).
+fn axis_scale(key: &str) -> f64 {
+    match key {
+        "sensors.odometry_sigma" | "sensors.focal_error" | "sensors.outlier_probability" => 100.0,
+        _ => 1.0,
+    }
+}
+
+/// A grid value as displayed on its axis.
+fn axis_tick(key: &str, value: &str) -> String {
+    match value.parse::<f64>() {
+        Ok(v) if axis_scale(key) != 1.0 => {
+            let shown = v * axis_scale(key);
+            format!("{}", (shown * 1e6).round() / 1e6)
+        }
+        _ => value.to_string(),
+    }
+}
+
+/// A legend entry for one value of a grid axis: `pixel noise σ = 2 px`.
+fn axis_value_label(key: &str, value: &str) -> String {
+    let label = axis_label(key);
+    let tick = axis_tick(key, value);
+    match label.rsplit_once(" [") {
+        Some((name, unit)) => format!("{name} = {tick} {}", unit.trim_end_matches(']').replace('%', " %").trim()),
+        None => format!("{label} = {tick}"),
     }
 }
 
@@ -309,7 +499,7 @@ fn heatmap(
     exp: &Experiment,
     file: &str,
     title: Option<&str>,
-    metric: &str,
+    metric: Metric,
     x_axis: &str,
     y_axis: &str,
     reports: &[CaseReport],
@@ -325,20 +515,23 @@ fn heatmap(
             .filter(|r| {
                 r.grid.iter().any(|(a, v)| a == x_axis && v == xv) && r.grid.iter().any(|(a, v)| a == y_axis && v == yv)
             })
-            .filter_map(|r| r.summary.metric(metric))
+            .filter_map(|r| metric.value(&r.summary))
             .collect();
         (!vals.is_empty()).then(|| vals.iter().sum::<f64>() / vals.len() as f64)
     };
     // Row 0 is drawn at the top: put the largest y value there.
     let values: Vec<Vec<Option<f64>>> = ys.iter().rev().map(|yv| xs.iter().map(|xv| cell(xv, yv)).collect()).collect();
     let mut chart = Heatmap::new(
-        title.map_or_else(|| format!("{metric} over {x_axis} and {y_axis}"), str::to_string),
-        x_axis.to_string(),
-        y_axis.to_string(),
-        metric.to_string(),
+        title.map_or_else(
+            || format!("{} over {} and {}", metric.label(), axis_label(x_axis), axis_label(y_axis)),
+            str::to_string,
+        ),
+        axis_label(x_axis),
+        axis_label(y_axis),
+        metric.label().to_string(),
     );
-    chart.x_ticks = xs;
-    chart.y_ticks = ys.into_iter().rev().collect();
+    chart.x_ticks = xs.iter().map(|v| axis_tick(x_axis, v)).collect();
+    chart.y_ticks = ys.iter().rev().map(|v| axis_tick(y_axis, v)).collect();
     chart.values = values;
     render_heatmap(&chart).map_err(|e| fig_err(file, e))
 }

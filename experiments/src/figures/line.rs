@@ -49,6 +49,8 @@ pub struct LineChart {
     pub shaded_label: String,
     /// Logarithmic y axis. Values `<= 0` cannot be shown on it and become gaps.
     pub y_log: bool,
+    /// Logarithmic x axis (positive x only).
+    pub x_log: bool,
     /// Fixed x range; default: the x extent of the finite data (tight).
     pub x_range: Option<(f64, f64)>,
     /// Fixed y range; default: the extent of the finite data plus a 5 % margin. Data outside
@@ -56,6 +58,20 @@ pub struct LineChart {
     pub y_range: Option<(f64, f64)>,
     /// Picture size in px (width, height).
     pub size: (u32, u32),
+    /// Filled y bands (e.g. interquartile ranges), drawn under the series.
+    pub bands: Vec<Band>,
+}
+
+/// A filled band between a lower and an upper curve over the same x values, with a legend
+/// entry. Samples where either bound is missing split the band.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// Legend label; empty for none.
+    pub name: String,
+    /// `(x, lower, upper)`.
+    pub points: Vec<(f64, Option<f64>, Option<f64>)>,
+    /// Fill colour (drawn at 25 % opacity).
+    pub color: SeriesColor,
 }
 
 impl Default for LineChart {
@@ -68,9 +84,11 @@ impl Default for LineChart {
             shaded: Vec::new(),
             shaded_label: "image lost".to_string(),
             y_log: false,
+            x_log: false,
             x_range: None,
             y_range: None,
             size: DEFAULT_SIZE,
+            bands: Vec::new(),
         }
     }
 }
@@ -109,6 +127,15 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
                     } else {
                         y
                     };
+                    let x = if chart.x_log {
+                        if x > 0.0 {
+                            x.log10()
+                        } else {
+                            return None;
+                        }
+                    } else {
+                        x
+                    };
                     x.is_finite().then_some((x, y))
                 })
                 .collect()
@@ -122,10 +149,19 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         .iter()
         .filter(|(a, b)| a.is_finite() && b.is_finite())
         .map(|&(a, b)| (a.min(b), a.max(b)))
+        .filter(|(a, _)| !chart.x_log || *a > 0.0)
+        .map(|(a, b)| if chart.x_log { (a.log10(), b.log10()) } else { (a, b) })
         .collect();
 
     let x_span = match chart.x_range {
-        Some(r) => explicit_span(r, &id, "x", false)?,
+        Some(r) => {
+            let s = explicit_span(r, &id, "x", chart.x_log)?;
+            if chart.x_log {
+                Span { lo: s.lo.log10(), hi: s.hi.log10() }
+            } else {
+                s
+            }
+        }
         None => {
             let b = finite_bounds(finite().map(|p| p.0))
                 .or_else(|| finite_bounds(shaded.iter().flat_map(|&(a, b)| [a, b])));
@@ -156,9 +192,13 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
     if !shaded.is_empty() {
         entries.push(LegendEntry { label: chart.shaded_label.clone(), swatch: Swatch::Area(SHADE_GREY, SHADE_ALPHA) });
     }
+    for b in chart.bands.iter().filter(|b| !b.name.is_empty()) {
+        entries.push(LegendEntry { label: b.name.clone(), swatch: Swatch::Area(resolve_color(b.color), BAND_ALPHA) });
+    }
 
     let (w, h) = chart.size;
     let mut svg = String::new();
+    let mut overlay = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err(&id))?;
@@ -173,7 +213,7 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         };
         let y_label_w = y_ticks.max_label_width(TICK_SIZE).min(w as i32 / 4);
         let layout = Layout2d::new((w, h), band, y_label_w, legend_w);
-        let x_ticks = x_axis_ticks(x_span, layout.plot_w(), false);
+        let x_ticks = x_axis_ticks(x_span, layout.plot_w(), chart.x_log);
 
         let mut ctx = build_chart2d(
             &root,
@@ -183,23 +223,46 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
             &id,
         )?;
         let err = draw_err(&id);
-        ctx.draw_series(
-            shaded
-                .iter()
-                .map(|&(a, b)| Rectangle::new([(a, y_span.lo), (b, y_span.hi)], SHADE_GREY.mix(SHADE_ALPHA).filled())),
-        )
+        ctx.draw_series(shaded.iter().map(|&(a, b)| {
+            Rectangle::new([(a, y_span.lo), (b, y_span.hi)], on_white(SHADE_GREY, SHADE_ALPHA).filled())
+        }))
         .map_err(&err)?;
 
+        let to_y = |v: f64| -> Option<f64> {
+            let v = if chart.y_log { (v > 0.0).then(|| v.log10())? } else { v };
+            v.is_finite().then(|| v.clamp(y_span.lo, y_span.hi))
+        };
+        for band in &chart.bands {
+            let color = on_white(resolve_color(band.color), BAND_ALPHA).filled();
+            let mut run: Vec<(f64, f64, f64)> = Vec::new();
+            let close = |run: &mut Vec<(f64, f64, f64)>, ctx: &mut ChartContext<'_, SVGBackend<'_>, Coord2d>| {
+                if run.len() >= 2 {
+                    let poly: Vec<(f64, f64)> =
+                        run.iter().map(|p| (p.0, p.1)).chain(run.iter().rev().map(|p| (p.0, p.2))).collect();
+                    ctx.draw_series(std::iter::once(Polygon::new(poly, color))).map_err(&err)?;
+                }
+                run.clear();
+                Ok::<(), FigureError>(())
+            };
+            for &(x, lo, hi) in &band.points {
+                let x = if chart.x_log { (x > 0.0).then(|| x.log10()) } else { Some(x) };
+                match (x.filter(|x| x_span.contains(*x)), lo.and_then(to_y), hi.and_then(to_y)) {
+                    (Some(x), Some(a), Some(b)) => run.push((x, a, b)),
+                    _ => close(&mut run, &mut ctx)?,
+                }
+            }
+            close(&mut run, &mut ctx)?;
+        }
         let clip = ClipRect { x: x_span, y: y_span };
         for (s, pts) in chart.series.iter().zip(&series_pts) {
             for run in split_runs(pts.iter().copied()) {
-                draw_data_polyline(&mut ctx, &run, &s.style, &clip, &id)?;
+                draw_data_polyline(&mut ctx, &run, &s.style, &clip, &mut overlay, &id)?;
             }
         }
         drop(ctx);
         finish_chart2d(&root, &layout, has_data, &entries, &id)?;
     }
-    Ok(svg)
+    Ok(tidy_svg(&svg, &overlay))
 }
 
 #[cfg(test)]
@@ -233,11 +296,9 @@ mod tests {
         for s in ["Depth of feature 1", "time [s]", "depth z [m]", "real depth", "estimated depth", "image lost"] {
             assert!(svg.contains(s), "missing {s}");
         }
-        // Two shaded bands plus the legend swatch, in the translucent grey.
-        let shade = format!(
-            "opacity=\"{}\" fill=\"#{:02X}{:02X}{:02X}\"",
-            SHADE_ALPHA, SHADE_GREY.0, SHADE_GREY.1, SHADE_GREY.2
-        );
+        // Two shaded bands plus the legend swatch, in the grey pre-blended on white.
+        let c = on_white(SHADE_GREY, SHADE_ALPHA);
+        let shade = format!("fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2);
         assert_eq!(svg.matches(&shade).count(), 3, "{svg}");
     }
 
@@ -260,7 +321,9 @@ mod tests {
         };
         let a = render_line_chart(&mk(false)).unwrap();
         let b = render_line_chart(&mk(true)).unwrap();
-        let count = |s: &str| s.lines().filter(|l| l.contains("<polyline") && l.contains(&stroke)).count();
+        let count = |s: &str| {
+            s.lines().filter(|l| (l.contains("<polyline") || l.contains("<path")) && l.contains(&stroke)).count()
+        };
         // One data polyline plus the legend sample, then one more for the gap.
         assert_eq!(count(&a), 2);
         assert_eq!(count(&b), 3);
@@ -279,7 +342,7 @@ mod tests {
         let c = LineChart { series: vec![s], y_log: true, ..LineChart::new("Variance", "time [s]", "variance [m²]") };
         let svg = render_line_chart(&c).unwrap();
         assert_clean(&svg);
-        assert!(svg.contains(">\n0.001\n<") || svg.contains("0.001"), "log labels");
+        assert!(svg.contains(">\n10⁻³\n<"), "log labels");
         let fixed = LineChart { y_range: Some((1e-3, 1.0)), ..c.clone() };
         assert_clean(&render_line_chart(&fixed).unwrap());
         let bad = LineChart { y_range: Some((0.0, 1.0)), ..c };
