@@ -56,6 +56,12 @@ pub struct ControlPoint {
     pub z_star: f64,
 }
 
+/// Largest interaction-matrix or error entry the SVD accepts (its squares stay finite).
+const SVD_MAX_MAGNITUDE: f64 = 1e100;
+
+/// Iteration cap of the SVD (a 2n x 6 matrix converges in a few dozen).
+const SVD_MAX_ITERATIONS: usize = 10_000;
+
 /// How the screw was obtained.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -125,7 +131,9 @@ impl IbvsLaw {
         self.control_svd(points)
     }
 
-    /// Eq. 3 through an SVD pseudo-inverse, for any rank.
+    /// Eq. 3 through an SVD pseudo-inverse, for any rank. Non-finite or overflowing input,
+    /// or an SVD that does not converge, holds still (zero screw); the caller's divergence
+    /// check then stops the run.
     pub fn control_svd(&self, points: &[ControlPoint]) -> ControlOutput {
         let n = points.len();
         let mut l = DMatrix::<f64>::zeros(2 * n, 6);
@@ -139,7 +147,15 @@ impl IbvsLaw {
                 e[2 * k + r] = p.s[r] - p.s_star[r];
             }
         }
-        let svd = l.svd(true, true);
+        // nalgebra's SVD iterates without bound once squared entries overflow: refuse such
+        // input, and cap the iterations, holding still when either fails.
+        let finite_and_bounded = |m: &[f64]| m.iter().all(|v| v.is_finite() && v.abs() <= SVD_MAX_MAGNITUDE);
+        if !finite_and_bounded(l.as_slice()) || !finite_and_bounded(e.as_slice()) {
+            return ControlOutput { screw: Vector6::zeros(), status: ControlStatus::HeldStill };
+        }
+        let Some(svd) = l.try_svd(true, true, f64::EPSILON, SVD_MAX_ITERATIONS) else {
+            return ControlOutput { screw: Vector6::zeros(), status: ControlStatus::HeldStill };
+        };
         let smax = svd.singular_values.iter().cloned().fold(0.0, f64::max);
         let screw = match svd.solve(&e, smax * SVD_RELATIVE_CUTOFF) {
             Ok(v) if v.iter().all(|c| c.is_finite()) => -self.gain * Vector6::from_iterator(v.iter().cloned()),

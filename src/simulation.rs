@@ -399,7 +399,15 @@ pub fn simulate(
         for c in 0..6 {
             measured_screw[c] = control.screw[c] * factor[c];
         }
-        true_pose = true_pose.advance(&control.screw, te);
+        let next_pose = true_pose.advance(&control.screw, te);
+        // A finite screw can still overflow the pose (a huge gain): that is a divergence,
+        // and the run ends at the last finite pose.
+        let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+        if !(finite(next_pose.rotation.as_slice()) && finite(next_pose.translation.as_slice())) {
+            status = RunStatus::Diverged { sample: k };
+            break;
+        }
+        true_pose = next_pose;
         prev_odo_pose = odo_pose;
         odo_pose = odo_pose.advance(&measured_screw, te);
     }

@@ -194,7 +194,7 @@ struct ExperimentFile {
     #[serde(default)]
     figure: Vec<FigureSpec>,
     #[serde(default)]
-    rmse_window: Option<[f64; 2]>,
+    rmse_window: Option<Vec<f64>>,
     #[serde(default = "default_summary_point")]
     summary_point: Option<usize>,
 }
@@ -419,6 +419,65 @@ fn value_label(v: &toml::Value) -> String {
     }
 }
 
+/// Version of the result format: part of the configuration hash, so results written by a
+/// program whose outputs differ in format are never mixed with new ones.
+pub const RESULT_FORMAT: u32 = 2;
+
+/// Longest experiment name, bytes.
+pub const MAX_EXPERIMENT_NAME: usize = 64;
+/// Longest case name (after grid expansion) or figure file name, bytes: output file names
+/// stay under the 255-byte limit of file systems with the experiment prefix and the
+/// temporary suffix.
+pub const MAX_FILE_NAME: usize = 120;
+/// Longest label, title or description, characters.
+pub const MAX_TEXT: usize = 2000;
+
+/// Case names and figure files: letters, digits and `. _ - = , + [ ]` (the grid suffix),
+/// at most [`MAX_FILE_NAME`] bytes, not starting with `.`.
+fn check_file_name(name: &str) -> Result<(), String> {
+    let allowed = |c: char| c.is_ascii_alphanumeric() || "._-=,+[]".contains(c);
+    if name.is_empty() || name.len() > MAX_FILE_NAME || name.starts_with('.') || !name.chars().all(allowed) {
+        return Err(format!(
+            "`{}` must be 1 to {MAX_FILE_NAME} bytes of letters, digits and `. _ - = , + [ ]`, not starting \
+             with `.` (it names output files)",
+            name.escape_debug()
+        ));
+    }
+    Ok(())
+}
+
+/// Labels, titles, descriptions: no control characters (newlines only in a description)
+/// and no `|` (a markdown table separator), at most [`MAX_TEXT`] characters.
+fn check_name_text(text: &str, multiline: bool) -> Result<(), String> {
+    let bad = text.chars().find(|&c| c == '|' || (c.is_control() && !(multiline && (c == '\n' || c == '\t'))));
+    if let Some(c) = bad {
+        return Err(format!("holds `{}`: control characters and `|` are not allowed", c.escape_debug()));
+    }
+    if text.chars().count() > MAX_TEXT {
+        return Err(format!("is longer than {MAX_TEXT} characters"));
+    }
+    Ok(())
+}
+
+/// The hash of everything that changes a result byte: the result format, the name, the
+/// seed, every case (name, label, runs, merged configuration) in order, the figures, the
+/// RMSE window and the summary point.
+fn configuration_hash(
+    name: &str,
+    seed: u64,
+    cases: &[Case],
+    figures: &[FigureSpec],
+    rmse_window: Option<(f64, f64)>,
+    summary_point: Option<usize>,
+) -> u64 {
+    let mut text = format!("format = {RESULT_FORMAT}\nname = {name:?}\nseed = {seed}\n");
+    for c in cases {
+        text.push_str(&format!("[case {:?} label {:?}]\n{}\n", c.name, c.label, c.canonical));
+    }
+    text.push_str(&format!("{figures:?}\n{rmse_window:?}\n{summary_point:?}\n"));
+    fnv1a(text.as_bytes())
+}
+
 /// FNV-1a, 64 bit: a stable hash for manifests.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf29ce484222325;
@@ -429,14 +488,20 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// Loads and validates an experiment file.
+/// The largest experiment file read, bytes.
+pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
+/// Loads and validates an experiment file (at most [`MAX_FILE_BYTES`], UTF-8).
 pub fn load(path: &Path, registry: &Registry) -> Result<Experiment, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-        file: path.to_path_buf(),
-        location: None,
-        key: String::new(),
-        reason: format!("cannot read the file: {e}"),
-    })?;
+    use std::io::Read;
+    let fail = |reason: String| ConfigError { file: path.to_path_buf(), location: None, key: String::new(), reason };
+    let file = std::fs::File::open(path).map_err(|e| fail(format!("cannot read the file: {e}")))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1).read_to_end(&mut bytes).map_err(|e| fail(format!("cannot read the file: {e}")))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(fail(format!("is larger than {} MiB: not an experiment file", MAX_FILE_BYTES >> 20)));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| fail(format!("is not UTF-8 text: {e}")))?;
     parse(path, &text, registry)
 }
 
@@ -468,17 +533,30 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
         }
     })?;
     let top_err = |k: &str, reason: String| loc.error(&[vec![]], "", k, reason);
-    if file.name.is_empty() || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(top_err("name", format!("must be non-empty, letters, digits, '-' or '_', got `{}`", file.name)));
+    if file.name.is_empty()
+        || file.name.len() > MAX_EXPERIMENT_NAME
+        || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(top_err(
+            "name",
+            format!(
+                "must be 1 to {MAX_EXPERIMENT_NAME} letters, digits, '-' or '_', got `{}`",
+                file.name.escape_debug()
+            ),
+        ));
     }
     if file.runs == 0 || file.runs > MAX_RUNS {
         return Err(top_err("runs", format!("must be in 1..={MAX_RUNS}, got {}", file.runs)));
     }
-    if let Some([a, b]) = file.rmse_window {
-        if !(a.is_finite() && b.is_finite() && a >= 0.0 && b > a) {
-            return Err(top_err("rmse_window", format!("needs 0 <= start < end, got [{a}, {b}]")));
+    let rmse_window = match file.rmse_window.as_deref() {
+        None => None,
+        Some(&[a, b]) if a.is_finite() && b.is_finite() && a >= 0.0 && b > a => Some((a, b)),
+        Some(&[a, b]) => return Err(top_err("rmse_window", format!("needs 0 <= start < end, got [{a}, {b}]"))),
+        Some(other) => {
+            return Err(top_err("rmse_window", format!("needs exactly two numbers [start, end], got {}", other.len())))
         }
-    }
+    };
+    check_name_text(&file.description, true).map_err(|r| top_err("description", r))?;
 
     // Grid axes.
     let mut axes = Vec::new();
@@ -530,24 +608,54 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
         for g in 0..n_grid {
             // Decode grid index, last axis fastest.
             let mut coords = Vec::new();
+            let mut at = Vec::new();
             let mut rem = g;
             for (k, vals) in axes.iter().rev() {
                 coords.push((k.clone(), vals[rem % vals.len()].clone()));
+                at.push(rem % vals.len());
                 rem /= vals.len();
             }
             coords.reverse();
-            cases.push(build_case(&file, &loc, *ci, table, &coords, registry)?);
+            at.reverse();
+            cases.push(build_case(&file, &loc, *ci, table, (&coords, &at), registry)?);
         }
     }
     let mut seen = BTreeMap::new();
+    let mut stems = BTreeMap::new();
     for (i, c) in cases.iter().enumerate() {
-        if let Some(j) = seen.insert(c.name.clone(), i) {
-            return Err(loc.error(
-                &[vec![key("case"), PathSeg::Index(i.min(file.case.len().saturating_sub(1)))]],
+        let at = |reason: String| {
+            loc.error(
+                &[vec![key("case"), PathSeg::Index((i / n_grid).min(file.case.len().saturating_sub(1)))]],
                 "",
                 "name",
-                format!("case name `{}` is used twice (cases {j} and {i})", c.name),
-            ));
+                reason,
+            )
+        };
+        if let Some(j) = seen.insert(c.name.clone(), i) {
+            return Err(at(format!("case name `{}` is used twice (cases {j} and {i})", c.name)));
+        }
+        if let Some(j) = stems.insert(crate::pipeline::file_stem(&c.name), i) {
+            return Err(at(format!(
+                "cases `{}` and `{}` would write the same file `{}`: rename one",
+                cases[j].name,
+                c.name,
+                crate::pipeline::file_stem(&c.name)
+            )));
+        }
+    }
+    let mut figure_files = BTreeMap::new();
+    for (i, fig) in file.figure.iter().enumerate() {
+        let at = |k: &str, reason: String| {
+            loc.error(&[vec![key("figure"), PathSeg::Index(i)]], &format!("figure[{i}]"), k, reason)
+        };
+        check_file_name(fig.file()).map_err(|r| at("file", r))?;
+        if let Some(j) = figure_files.insert(fig.file().to_string(), i) {
+            return Err(at("file", format!("`{}` is also the file of figure[{j}]", fig.file())));
+        }
+        if let Some(serde_json::Value::String(title)) =
+            serde_json::to_value(fig).ok().as_ref().and_then(|v| v.get("title"))
+        {
+            check_name_text(title, false).map_err(|r| at("title", r))?;
         }
     }
     for c in &cases {
@@ -558,7 +666,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
                 format!("point {p} does not exist: case `{}` has {n_points} landmark points", c.name),
             ));
         }
-        if let Some([a, _]) = file.rmse_window {
+        if let Some((a, _)) = rmse_window {
             let d = c.spec.scenario.duration;
             if a > d + 1e-9 {
                 return Err(top_err(
@@ -573,8 +681,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
             loc.error(&[vec![key("figure"), PathSeg::Index(i)]], &format!("figure[{i}]"), &k, reason)
         })?;
     }
-    let hash = fnv1a(cases.iter().map(|c| c.canonical.as_str()).collect::<Vec<_>>().join("\n").as_bytes())
-        ^ fnv1a(format!("{:?}{:?}{:?}", file.figure, file.rmse_window, file.summary_point).as_bytes());
+    let hash = configuration_hash(&file.name, file.seed, &cases, &file.figure, rmse_window, file.summary_point);
     Ok(Experiment {
         name: file.name.clone(),
         description: file.description.clone(),
@@ -583,7 +690,7 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
         cases,
         axes: axes.into_iter().map(|(k, v)| Axis { key: k, values: v.iter().map(value_label).collect() }).collect(),
         figures: file.figure,
-        rmse_window: file.rmse_window.map(|[a, b]| (a, b)),
+        rmse_window,
         summary_point: file.summary_point,
         hash,
     })
@@ -594,7 +701,7 @@ fn build_case(
     loc: &Locator<'_>,
     case_index: Option<usize>,
     table: &toml::Table,
-    coords: &[(String, toml::Value)],
+    (coords, value_index): (&[(String, toml::Value)], &[usize]),
     registry: &Registry,
 ) -> Result<Case, ConfigError> {
     let case_root = case_index.map(|i| vec![key("case"), PathSeg::Index(i)]);
@@ -604,7 +711,17 @@ fn build_case(
         roots.push(r.clone());
     }
     roots.push(vec![key("base")]);
-    let err = |k: &str, reason: String| loc.error(&roots, &prefix, k, reason);
+    // A key set by a grid axis is reported at the axis value that set it, as written.
+    let err = |k: &str, reason: String| match coords.iter().position(|(a, _)| a == k) {
+        Some(n) => loc.error_at(
+            &[vec![key("grid")]],
+            "grid",
+            &[key(k), PathSeg::Index(value_index[n])],
+            &format!("\"{k}\"[{}]", value_index[n]),
+            reason,
+        ),
+        None => loc.error(&roots, &prefix, k, reason),
+    };
 
     let mut over = table.clone();
     let name = match over.remove("name") {
@@ -669,8 +786,25 @@ fn build_case(
         }
     };
     let losses = body.losses.schedule().map_err(|e| core_err(&err, e))?;
+    // The single-loss form (`start`, `duration`, `points`) is the last window: name its
+    // keys as written.
+    let single = body.losses.start.is_some().then_some(body.losses.windows.len());
+    let loss_key = |k: &str| -> String {
+        let Some(w) = single else { return k.to_string() };
+        let Some(field) = k.strip_prefix(&format!("losses.windows[{w}]")) else { return k.to_string() };
+        match field {
+            ".end" => "losses.duration".into(),
+            ".points" => "losses.points".into(),
+            _ => "losses.start".into(),
+        }
+    };
     let spec = RunSpec { scenario: body.scenario, sensors: body.sensors, losses, seed: file.seed, run: 0 };
-    spec.validate().map_err(|e| core_err(&err, e))?;
+    let located = |e: CoreError| match e {
+        CoreError::InvalidParameter { key, reason } => err(&loss_key(&key), reason),
+        other => err("", other.to_string()),
+    };
+    check_magnitudes(&spec).map_err(located)?;
+    spec.validate().map_err(located)?;
     let point_samples = spec.scenario.n_samples().saturating_mul(spec.scenario.landmark.len());
     if point_samples > MAX_POINT_SAMPLES {
         return Err(err(
@@ -697,6 +831,9 @@ fn build_case(
             err(&field, reason.clone())
         }
     })?;
+    if let Some(l) = &label {
+        check_name_text(l, false).map_err(|r| err("label", r))?;
+    }
     let base_name = name.unwrap_or_else(|| file.name.clone());
     let grid: Vec<(String, String)> = coords.iter().map(|(k, v)| (k.clone(), value_label(v))).collect();
     let full_name = if grid.is_empty() {
@@ -706,6 +843,7 @@ fn build_case(
             grid.iter().map(|(k, v)| format!("{}={}", k.rsplit('.').next().unwrap_or(k), v)).collect();
         format!("{base_name}[{}]", suffix.join(","))
     };
+    check_file_name(&full_name).map_err(|r| err("name", format!("case name {r}")))?;
     Ok(Case {
         label: label.unwrap_or_else(|| full_name.clone()),
         name: full_name,
@@ -742,6 +880,57 @@ fn param_with_value(params: &toml::Table, reason: &str) -> Option<String> {
     let mut found = Vec::new();
     walk(params, "", quoted, &mut found);
     (found.len() == 1).then(|| found.remove(0))
+}
+
+/// Bounds that keep the numerics finite: squared normalised features must not overflow
+/// (the control law's least squares), and a run's sample count must fit the limits. Values
+/// outside them are not meaningful for a camera (a 1e170 px noise, a 1e-160 px focal).
+fn check_magnitudes(spec: &RunSpec) -> Result<(), CoreError> {
+    // Signs, NaN and infinities are the core's checks (run after these); these are the
+    // magnitudes it does not bound.
+    let within = |key: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+        if v.is_finite() && v > hi {
+            Err(CoreError::invalid(key, format!("must be at most {hi:e} {unit}, got {v:e}")))
+        } else if v.is_finite() && v > 0.0 && v < lo {
+            Err(CoreError::invalid(key, format!("must be at least {lo:e} {unit}, got {v:e}")))
+        } else {
+            Ok(())
+        }
+    };
+    let (sc, se) = (&spec.scenario, &spec.sensors);
+    within("sensors.pixel_sigma", se.pixel_sigma, 0.0, 1e4, "px")?;
+    within("sensors.outlier_half_width", se.outlier_half_width, 0.0, 1e6, "px")?;
+    within("sensors.odometry_sigma", se.odometry_sigma, 0.0, 10.0, "(relative)")?;
+    within("sensors.odometry_bias_sigma", se.odometry_bias_sigma, 0.0, 10.0, "(relative)")?;
+    within("scenario.camera.focal", sc.camera.focal, 1e-2, 1e7, "px")?;
+    for (i, c) in sc.camera.principal_point.iter().enumerate() {
+        within(&format!("scenario.camera.principal_point[{i}]"), *c, -1e7, 1e7, "px")?;
+    }
+    for (i, c) in sc.camera.image_size.iter().flatten().enumerate() {
+        within(&format!("scenario.camera.image_size[{i}]"), *c, 0.0, 1e7, "px")?;
+    }
+    within("scenario.gain", sc.gain, 0.0, 1e4, "1/s")?;
+    within("scenario.divergence_px", sc.divergence_px, 0.0, 1e12, "px")?;
+    within("scenario.sampling_period", sc.sampling_period, 1e-6, 1e3, "s")?;
+    within("scenario.duration", sc.duration, 0.0, 1e7, "s")?;
+    for (name, state) in [("start", &sc.start), ("goal", &sc.goal)] {
+        for (i, c) in state.iter().enumerate() {
+            within(&format!("scenario.{name}[{i}]"), c.abs(), 0.0, 1e6, "(in magnitude)")?;
+        }
+    }
+    for (j, p) in sc.landmark.iter().enumerate() {
+        for (i, c) in p.iter().enumerate() {
+            within(&format!("scenario.landmark[{j}][{i}]"), c.abs(), 0.0, 1e6, "m (in magnitude)")?;
+        }
+    }
+    let samples = sc.duration / sc.sampling_period;
+    if samples.is_finite() && samples > 1e7 {
+        return Err(CoreError::invalid(
+            "scenario.duration",
+            format!("duration / sampling_period gives {samples:.3e} samples; at most 1e7 are allowed"),
+        ));
+    }
+    Ok(())
 }
 
 fn core_err(err: &dyn Fn(&str, String) -> ConfigError, e: CoreError) -> ConfigError {

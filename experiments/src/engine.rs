@@ -9,7 +9,7 @@
 //! experiment's blocks and writes them as JSON lines; merging the shards in order feeds
 //! the same fold.
 
-use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::io::{BufRead, BufReader, IsTerminal, Read, Write};
 use std::path::Path;
 use std::time::Instant;
 
@@ -22,7 +22,9 @@ use vsloss_estimators::Registry;
 
 use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
+use crate::config::fnv1a;
 use crate::output::AtomicFile;
+use crate::scheduler;
 use crate::stats::{Moments, SampleStats};
 
 /// Runs per block.
@@ -110,9 +112,11 @@ pub fn units(exp: &Experiment) -> Vec<Unit> {
         .collect()
 }
 
-/// The contiguous share of `units` of shard `index` out of `count`.
+/// The contiguous share of `units` of shard `index` out of `count` (`index < count`);
+/// computed in 128 bits, so no `index`, `count` or unit count overflows.
 pub fn shard_range(n_units: usize, index: usize, count: usize) -> std::ops::Range<usize> {
-    (index * n_units / count)..((index + 1) * n_units / count)
+    let at = |i: usize| (i as u128 * n_units as u128 / count.max(1) as u128) as usize;
+    at(index)..at(index + 1)
 }
 
 /// One `update` call in this many is timed.
@@ -225,11 +229,10 @@ pub fn run_block(exp: &Experiment, registry: &Registry, unit: Unit) -> Result<Bl
     let n_samples = case.spec.scenario.n_samples();
     let mut samples = vec![SampleStats::default(); n_samples * n_points];
     let mut window_error = Moments::default();
-    let first = unit.block as u64 * BLOCK_RUNS;
-    let last = (first + BLOCK_RUNS).min(case.runs as u64);
     let window = exp.rmse_window.unwrap_or((0.0, case.spec.scenario.duration));
-    let mut runs = Vec::with_capacity((last - first) as usize);
-    for run in first..last {
+    let run_range = block_runs(case, unit.block);
+    let mut runs = Vec::with_capacity(run_range.clone().count());
+    for run in run_range {
         let (spec, mut est) = prepare_run(case, registry, run)?;
         let mut timed = TimedEstimator { inner: est.as_mut(), nanos: Vec::with_capacity(n_samples) };
         let mut obs = BlockObserver {
@@ -331,8 +334,8 @@ impl<'a> Aggregator<'a> {
             }
             other => {
                 if other.is_some() {
-                    return Err(ExperimentError::Usage(format!(
-                        "internal: case {} ended before all its blocks arrived",
+                    return Err(ExperimentError::Internal(format!(
+                        "case {} ended before all its blocks arrived",
                         block.case
                     )));
                 }
@@ -373,12 +376,15 @@ fn progress_bar(total: u64, quiet: bool) -> indicatif::ProgressBar {
     pb
 }
 
-/// Runs `units` in parallel and feeds each block, in unit order, to `feed`.
+/// Memory that finished, unfolded blocks may hold at once.
+const BLOCK_MEMORY_BUDGET: usize = 512 << 20;
+
+/// Runs `units` in parallel on rayon's pool and feeds each block, in unit order, to `feed`.
 ///
-/// Workers (as many as rayon's current thread count) take units in order; a unit more than
-/// `8 x workers` ahead of the next one to feed waits, which bounds the blocks held in
-/// memory. Blocks are fed strictly in unit order, so the fold is the same for any thread
-/// count and any scheduling.
+/// Blocks are computed in waves ([`crate::scheduler`]) of at most 8 per worker, fewer when
+/// the case's per-sample statistics are large, which bounds the blocks held in memory.
+/// Blocks are fed strictly in unit order, so the fold is the same for any thread count and
+/// any scheduling.
 pub fn run_units(
     exp: &Experiment,
     registry: &Registry,
@@ -386,76 +392,39 @@ pub fn run_units(
     options: RunOptions,
     feed: &mut dyn FnMut(BlockResult) -> Result<(), ExperimentError>,
 ) -> Result<(), ExperimentError> {
-    use std::collections::BTreeMap;
-    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-    use std::sync::{mpsc, Condvar, Mutex};
-
-    let total: u64 = units
-        .iter()
-        .map(|u| {
-            let runs = exp.cases[u.case].runs as u64;
-            (runs - (u.block as u64 * BLOCK_RUNS)).min(BLOCK_RUNS)
-        })
-        .sum();
+    let total: u64 = units.iter().map(|u| block_runs(&exp.cases[u.case], u.block).count() as u64).sum();
     let pb = progress_bar(total, options.quiet);
     pb.set_message(exp.name.clone());
-    let workers = rayon::current_num_threads().max(1);
-    let window = workers * 8;
-    let next = AtomicUsize::new(0);
-    let abort = AtomicBool::new(false);
-    let fed = (Mutex::new(0usize), Condvar::new());
-    let (tx, rx) = mpsc::channel::<(usize, Result<BlockResult, ExperimentError>)>();
-    let mut outcome = Ok(());
-    std::thread::scope(|scope| {
-        for _ in 0..workers {
-            let tx = tx.clone();
-            let (next, abort, fed, pb) = (&next, &abort, &fed, &pb);
-            scope.spawn(move || loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= units.len() || abort.load(Ordering::SeqCst) {
-                    break;
-                }
-                {
-                    let mut done = fed.0.lock().unwrap_or_else(|e| e.into_inner());
-                    while i >= *done + window && !abort.load(Ordering::SeqCst) {
-                        done = fed.1.wait(done).unwrap_or_else(|e| e.into_inner());
-                    }
-                }
-                let r = run_block(exp, registry, units[i]);
-                if let Ok(b) = &r {
-                    pb.inc(b.runs.len() as u64);
-                }
-                if tx.send((i, r)).is_err() {
-                    break;
-                }
-            });
-        }
-        drop(tx);
-        let mut pending = BTreeMap::new();
-        let mut expect = 0usize;
-        for (i, r) in rx.iter() {
-            if outcome.is_err() {
-                continue;
+    let largest = units
+        .iter()
+        .map(|u| exp.cases[u.case].spec.scenario.n_samples() * exp.cases[u.case].spec.scenario.landmark.len())
+        .max()
+        .unwrap_or(0);
+    let window = scheduler::window(
+        rayon::current_num_threads(),
+        largest.saturating_mul(std::mem::size_of::<SampleStats>()),
+        BLOCK_MEMORY_BUDGET,
+    );
+    let outcome = scheduler::run_ordered(
+        units.len(),
+        window,
+        |i| {
+            let r = run_block(exp, registry, units[i]);
+            if let Ok(b) = &r {
+                pb.inc(b.runs.len() as u64);
             }
-            pending.insert(i, r);
-            while let Some(r) = pending.remove(&expect) {
-                if let Err(e) = r.and_then(&mut *feed) {
-                    outcome = Err(e);
-                    abort.store(true, Ordering::SeqCst);
-                    break;
-                }
-                expect += 1;
-            }
-            *fed.0.lock().unwrap_or_else(|e| e.into_inner()) = expect;
-            fed.1.notify_all();
-            if outcome.is_err() {
-                // Wake the waiting workers so they see the abort flag.
-                fed.1.notify_all();
-            }
-        }
-    });
+            r
+        },
+        feed,
+    );
     pb.finish_and_clear();
     outcome
+}
+
+/// The run indices of block `block` of a case.
+fn block_runs(case: &Case, block: usize) -> std::ops::Range<u64> {
+    let first = (block as u64).saturating_mul(BLOCK_RUNS).min(case.runs as u64);
+    first..(first + BLOCK_RUNS).min(case.runs as u64)
 }
 
 /// Runs the whole experiment and hands each finished case to `sink`.
@@ -470,14 +439,35 @@ pub fn run_experiment(
     run_units(exp, registry, &all, options, &mut |b| agg.push(b, sink))
 }
 
+/// Version of the shard file format; shards of another version are refused.
+pub const SHARD_FORMAT: u32 = 2;
+
 #[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct ShardHeader {
+    format: u32,
     experiment: String,
     hash: String,
     shard: usize,
     shards: usize,
     first_unit: usize,
     end_unit: usize,
+}
+
+/// One shard line: the FNV-1a 64 checksum of the JSON that follows, in hex, a space, the
+/// JSON.
+fn shard_line(json: &str) -> String {
+    format!("{:016x} {json}", fnv1a(json.as_bytes()))
+}
+
+/// The JSON of a shard line whose checksum matches.
+fn checked_json(line: &str) -> Result<&str, String> {
+    let (sum, json) = line.split_once(' ').ok_or("no checksum: not a vsloss shard line")?;
+    let sum = u64::from_str_radix(sum, 16).map_err(|_| format!("bad checksum field `{sum}`"))?;
+    if sum != fnv1a(json.as_bytes()) {
+        return Err("checksum mismatch: the line was changed or damaged".into());
+    }
+    Ok(json)
 }
 
 /// Runs shard `index` of `count` and writes its blocks to `path` (atomically).
@@ -496,6 +486,7 @@ pub fn run_shard(
     let range = shard_range(all.len(), index, count);
     let mut file = AtomicFile::create(path)?;
     let header = ShardHeader {
+        format: SHARD_FORMAT,
         experiment: exp.name.clone(),
         hash: format!("{:016x}", exp.hash),
         shard: index,
@@ -503,83 +494,167 @@ pub fn run_shard(
         first_unit: range.start,
         end_unit: range.end,
     };
-    let line = serde_json::to_string(&header).map_err(|e| ExperimentError::io(path, std::io::Error::other(e)))?;
-    writeln!(file, "{line}").map_err(|e| ExperimentError::io(path, e))?;
+    let json = serde_json::to_string(&header).map_err(|e| ExperimentError::Internal(format!("shard header: {e}")))?;
+    writeln!(file, "{}", shard_line(&json)).map_err(|e| ExperimentError::io(path, e))?;
     run_units(exp, registry, &all[range], options, &mut |b| {
-        let line = serde_json::to_string(&b).map_err(|e| ExperimentError::io(path, std::io::Error::other(e)))?;
-        writeln!(file, "{line}").map_err(|e| ExperimentError::io(path, e))
+        let json = serde_json::to_string(&b).map_err(|e| ExperimentError::Internal(format!("shard block: {e}")))?;
+        writeln!(file, "{}", shard_line(&json)).map_err(|e| ExperimentError::io(path, e))
     })?;
     file.commit()
 }
 
-/// Merges shard files (any order on the command line) into `sink`.
+/// Checks the invariants of a block read from a shard: the runs of its unit in order,
+/// one statistics entry per sample and point, counts within the runs, finite moments with
+/// non-negative second moments.
+fn check_block(exp: &Experiment, unit: Unit, b: &BlockResult) -> Result<(), String> {
+    if (b.case, b.block) != (unit.case, unit.block) {
+        return Err(format!(
+            "holds block {} of case {} where block {} of case {} belongs",
+            b.block, b.case, unit.block, unit.case
+        ));
+    }
+    let case = &exp.cases[unit.case];
+    let expected: Vec<u64> = block_runs(case, unit.block).collect();
+    let got: Vec<u64> = b.runs.iter().map(|r| r.run).collect();
+    if got != expected {
+        return Err(format!(
+            "holds {} run(s) where runs {}..{} ({} run(s)) belong",
+            got.len(),
+            expected.first().copied().unwrap_or(0),
+            expected.last().map_or(0, |r| r + 1),
+            expected.len()
+        ));
+    }
+    let n_points = case.spec.scenario.landmark.len();
+    let n_samples = case.spec.scenario.n_samples();
+    if b.samples.len() != n_samples * n_points {
+        return Err(format!(
+            "holds statistics of {} point-samples, the case has {}",
+            b.samples.len(),
+            n_samples * n_points
+        ));
+    }
+    let runs = expected.len() as u64;
+    let moments_ok = |m: &Moments, most: u64| m.n <= most && m.mean.is_finite() && m.m2.is_finite() && m.m2 >= 0.0;
+    for (idx, s) in b.samples.iter().enumerate() {
+        let hist_ok = |h: &crate::stats::Histogram| {
+            h.counts.iter().try_fold(0u64, |acc, &(_, c)| acc.checked_add(c)).is_some_and(|n| n <= s.valid)
+        };
+        let ok = s.runs <= runs
+            && s.valid <= s.runs
+            && s.invalid <= s.runs - s.valid
+            && moments_ok(&s.true_depth, s.runs)
+            && moments_ok(&s.estimate, s.valid)
+            && moments_ok(&s.error, s.valid)
+            && moments_ok(&s.nees, s.valid)
+            && moments_ok(&s.held_error, s.runs)
+            && moments_ok(&s.reconstruction_px, s.runs)
+            && hist_ok(&s.estimate_hist)
+            && hist_ok(&s.error_hist);
+        if !ok {
+            return Err(format!(
+                "statistics of sample {} point {} are inconsistent (counts above the runs, or a \
+                 negative or non-finite moment)",
+                idx / n_points,
+                idx % n_points
+            ));
+        }
+    }
+    let point_samples = (n_samples * n_points) as u64;
+    if !moments_ok(&b.window_error, runs.saturating_mul(point_samples)) {
+        return Err("window-error moments are inconsistent".into());
+    }
+    for r in &b.runs {
+        let counted = r.valid.checked_add(r.missing).and_then(|v| v.checked_add(r.invalid));
+        if counted.is_none_or(|c| c > point_samples) || r.held_still_samples > n_samples as u64 {
+            return Err(format!("run {}: counts exceed its {point_samples} point-samples", r.run));
+        }
+    }
+    Ok(())
+}
+
+/// Merges shard files (any order on the command line) into `sink`. Every line's checksum
+/// and every block's invariants are checked before it is folded.
 pub fn merge_shards(
     exp: &Experiment,
     paths: &[std::path::PathBuf],
     sink: &mut dyn CaseSink,
 ) -> Result<(), ExperimentError> {
     let all = units(exp);
+    let shard_err = |p: &Path, reason: String| ExperimentError::Shard { path: p.to_path_buf(), reason };
+    let open = |p: &Path| std::fs::File::open(p).map_err(|e| shard_err(p, format!("cannot read the shard: {e}")));
     let mut headers = Vec::new();
     for p in paths {
-        let f = std::fs::File::open(p).map_err(|e| ExperimentError::io(p, e))?;
         let mut first = String::new();
-        BufReader::new(f).read_line(&mut first).map_err(|e| ExperimentError::io(p, e))?;
-        let h: ShardHeader = serde_json::from_str(&first)
-            .map_err(|e| ExperimentError::Shard { path: p.clone(), reason: format!("not a vsloss shard file: {e}") })?;
+        BufReader::new(open(p)?)
+            .take(1 << 20)
+            .read_line(&mut first)
+            .map_err(|e| shard_err(p, format!("cannot read the shard: {e}")))?;
+        let h: ShardHeader = checked_json(first.trim_end())
+            .and_then(|j| serde_json::from_str(j).map_err(|e| e.to_string()))
+            .map_err(|e| shard_err(p, format!("line 1: not a vsloss shard header (format {SHARD_FORMAT}): {e}")))?;
+        if h.format != SHARD_FORMAT {
+            return Err(shard_err(p, format!("has shard format {}, this program reads {SHARD_FORMAT}", h.format)));
+        }
         if h.experiment != exp.name || h.hash != format!("{:016x}", exp.hash) {
-            return Err(ExperimentError::Shard {
-                path: p.clone(),
-                reason: format!(
+            return Err(shard_err(
+                p,
+                format!(
                     "was made by experiment `{}` with configuration hash {}, not `{}` {:016x}",
                     h.experiment, h.hash, exp.name, exp.hash
                 ),
-            });
+            ));
+        }
+        if h.first_unit > h.end_unit || h.end_unit > all.len() {
+            return Err(shard_err(
+                p,
+                format!("line 1: units {}..{} are outside the experiment's {} units", h.first_unit, h.end_unit, all.len()),
+            ));
         }
         headers.push((h, p.clone()));
     }
-    headers.sort_by_key(|(h, _)| h.first_unit);
+    headers.sort_by_key(|(h, _)| (h.first_unit, h.end_unit));
     let mut expected = 0;
     for (h, p) in &headers {
-        if h.first_unit != expected {
-            return Err(ExperimentError::Shard {
-                path: p.clone(),
-                reason: format!("units {expected}..{} are missing from the shard set (or duplicated)", h.first_unit),
-            });
+        if h.first_unit > expected {
+            return Err(shard_err(p, format!("units {expected}..{} are missing from the shard set", h.first_unit)));
+        }
+        if h.first_unit < expected {
+            return Err(shard_err(
+                p,
+                format!("units {}..{} are also in another shard (duplicated)", h.first_unit, expected.min(h.end_unit)),
+            ));
         }
         expected = h.end_unit;
     }
     if expected != all.len() {
-        return Err(ExperimentError::Shard {
-            path: headers.last().map(|(_, p)| p.clone()).unwrap_or_default(),
-            reason: format!("the shards cover {expected} of {} units; some shards are missing", all.len()),
-        });
+        return Err(shard_err(
+            &headers.last().map(|(_, p)| p.clone()).unwrap_or_default(),
+            format!("the shards cover {expected} of {} units; some shards are missing", all.len()),
+        ));
     }
     let mut agg = Aggregator::new(exp);
     for (h, p) in &headers {
-        let f = std::fs::File::open(p).map_err(|e| ExperimentError::io(p, e))?;
+        let units = &all[h.first_unit..h.end_unit];
         let mut n = 0;
-        for (lineno, line) in BufReader::new(f).lines().enumerate().skip(1) {
-            let line = line.map_err(|e| ExperimentError::io(p, e))?;
-            let b: BlockResult = serde_json::from_str(&line)
-                .map_err(|e| ExperimentError::Shard { path: p.clone(), reason: format!("line {}: {e}", lineno + 1) })?;
-            let u = all[h.first_unit + n];
-            if (b.case, b.block) != (u.case, u.block) {
-                return Err(ExperimentError::Shard {
-                    path: p.clone(),
-                    reason: format!("line {}: block out of order", lineno + 1),
-                });
-            }
+        for (lineno, line) in BufReader::new(open(p)?).lines().enumerate().skip(1) {
+            let line = line.map_err(|e| shard_err(p, format!("line {}: cannot read: {e}", lineno + 1)))?;
+            let at = |reason: String| shard_err(p, format!("line {}: {reason}", lineno + 1));
+            let Some(&u) = units.get(n) else {
+                return Err(at(format!("one block more than the {} its header promises", units.len())));
+            };
+            let b: BlockResult = checked_json(&line)
+                .and_then(|j| serde_json::from_str(j).map_err(|e| e.to_string()))
+                .map_err(&at)?;
+            check_block(exp, u, &b).map_err(at)?;
             agg.push(b, sink)?;
             n += 1;
         }
-        if h.first_unit + n != h.end_unit {
-            return Err(ExperimentError::Shard {
-                path: p.clone(),
-                reason: format!(
-                    "holds {n} blocks, its header promises {}: the shard is incomplete",
-                    h.end_unit - h.first_unit
-                ),
-            });
+        if n != units.len() {
+            return Err(shard_err(
+                p,
+                format!("holds {n} blocks, its header promises {}: the shard is incomplete", units.len()),
+            ));
         }
     }
     Ok(())

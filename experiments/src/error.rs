@@ -6,6 +6,19 @@ use thiserror::Error;
 
 use crate::config::ConfigError;
 
+/// Exit code of a failure of the environment: a file that cannot be written, a full disk,
+/// worker threads that cannot start.
+pub const EXIT_FAILURE: u8 = 1;
+/// Exit code of bad input (experiment file, arguments, shards) or a refused request
+/// (results of another configuration, a locked output directory).
+pub const EXIT_INPUT: u8 = 2;
+/// Exit code of an internal error (a bug).
+pub const EXIT_INTERNAL: u8 = 3;
+/// Exit code after SIGINT (128 + 2).
+pub const EXIT_SIGINT: u8 = 130;
+/// Exit code after SIGTERM (128 + 15).
+pub const EXIT_SIGTERM: u8 = 143;
+
 /// Everything that can stop an experiment.
 #[derive(Debug, Error)]
 pub enum ExperimentError {
@@ -64,9 +77,34 @@ pub enum ExperimentError {
         /// Hash of the current configuration.
         expected: u64,
     },
+    /// Another `vsloss` process is writing into the same output directory.
+    #[error("{}: another vsloss process is writing into this directory; wait for it or use another --out", path.display())]
+    Locked {
+        /// The lock file.
+        path: PathBuf,
+    },
+    /// An output file would replace one that another experiment's manifest vouches for.
+    #[error("{}: belongs to experiment `{owner}` (listed in its manifest); give the file another name or use another --out", path.display())]
+    FileOwned {
+        /// The file.
+        path: PathBuf,
+        /// The experiment whose manifest lists it.
+        owner: String,
+    },
     /// A bad command-line value.
     #[error("{0}")]
     Usage(String),
+    /// A broken invariant of the program itself (a bug, not the input's fault).
+    #[error("internal error: {0}")]
+    Internal(String),
+    /// Worker threads could not be started.
+    #[error("cannot start {threads} worker thread(s): {reason}")]
+    Threads {
+        /// Requested threads (0: one per core).
+        threads: usize,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl ExperimentError {
@@ -75,7 +113,7 @@ impl ExperimentError {
         ExperimentError::Io { path: path.into(), source }
     }
 
-    /// Whether the error is the user's input (exit code 2).
+    /// Whether the error is the user's input or a refused request (exit code 2).
     pub fn is_input_error(&self) -> bool {
         matches!(
             self,
@@ -83,6 +121,20 @@ impl ExperimentError {
                 | ExperimentError::ResultsMixed { .. }
                 | ExperimentError::Usage(_)
                 | ExperimentError::Shard { .. }
+                | ExperimentError::Locked { .. }
+                | ExperimentError::FileOwned { .. }
         )
+    }
+
+    /// The process exit code: 2 for bad input or a refused request, 3 for an internal
+    /// error, 1 for a failure of the environment (I/O, threads) or of a run.
+    pub fn exit_code(&self) -> u8 {
+        if self.is_input_error() {
+            EXIT_INPUT
+        } else if matches!(self, ExperimentError::Internal(_)) {
+            EXIT_INTERNAL
+        } else {
+            EXIT_FAILURE
+        }
     }
 }

@@ -17,4 +17,5 @@ pub mod pipeline;
 pub mod render;
 pub mod reproduce;
 pub mod results;
+pub mod scheduler;
 pub mod stats;

@@ -3,12 +3,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
+use std::io::Write;
 use clap::{Parser, Subcommand};
 use vsloss_estimators::Registry;
 use vsloss_experiments::config;
 use vsloss_experiments::engine::{self, RunOptions};
 use vsloss_experiments::error::ExperimentError;
+use vsloss_experiments::output;
 use vsloss_experiments::pipeline::{self, Destinations, PipelineOptions};
 use vsloss_experiments::reproduce;
 
@@ -87,7 +88,38 @@ fn parse_shard(s: &str) -> Result<(usize, usize), ExperimentError> {
     Ok((i, n))
 }
 
+/// Most worker threads `--threads` accepts.
+const MAX_THREADS: usize = 1024;
+
+/// Standard output that reports a closed pipe and other write errors instead of panicking.
+struct Stdout(std::io::StdoutLock<'static>);
+
+impl Stdout {
+    fn line(&mut self, text: impl std::fmt::Display) -> Result<(), ExperimentError> {
+        writeln!(self.0, "{text}").map_err(stdout_error)
+    }
+    fn text(&mut self, text: &str) -> Result<(), ExperimentError> {
+        self.0.write_all(text.as_bytes()).map_err(stdout_error)
+    }
+    fn flush(&mut self) -> Result<(), ExperimentError> {
+        self.0.flush().map_err(stdout_error)
+    }
+}
+
+fn stdout_error(e: std::io::Error) -> ExperimentError {
+    ExperimentError::io("standard output", e)
+}
+
+fn is_broken_pipe(e: &ExperimentError) -> bool {
+    matches!(e, ExperimentError::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)
+}
+
 fn run(cli: Cli) -> Result<(), ExperimentError> {
+    let mut out = Stdout(std::io::stdout().lock());
+    run_to(cli, &mut out).and_then(|()| out.flush())
+}
+
+fn run_to(cli: Cli, stdout: &mut Stdout) -> Result<(), ExperimentError> {
     let registry = Registry::builtin();
     let run_opts = RunOptions { quiet: cli.quiet };
     match cli.command {
@@ -95,7 +127,7 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
             let report =
                 reproduce::reproduce(&registry, &figures, &out, PipelineOptions { run: run_opts, force }, paper_only)?;
             for line in report {
-                println!("{line}");
+                stdout.line(line)?;
             }
         }
         Command::Run { file, out, force, shard, shard_out } => {
@@ -106,14 +138,14 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
                     let (i, n) = parse_shard(&s)?;
                     let path = shard_out.unwrap_or_else(|| out.join(format!("{}.shard-{i}-of-{n}.jsonl", exp.name)));
                     engine::run_shard(&exp, &registry, i, n, &path, run_opts)?;
-                    println!("wrote {}", path.display());
+                    stdout.line(format_args!("wrote {}", path.display()))?;
                 }
                 None => {
                     let dest = Destinations { figures_dir: out.clone(), out_dir: out };
                     let output = pipeline::run(&exp, &registry, &dest, PipelineOptions { run: run_opts, force })?;
-                    print!("{}", vsloss_experiments::results::summary_markdown(&exp, &output.reports, true));
+                    stdout.text(&vsloss_experiments::results::summary_markdown(&exp, &output.reports, true))?;
                     for f in output.files {
-                        println!("wrote {}", f.display());
+                        stdout.line(format_args!("wrote {}", f.display()))?;
                     }
                 }
             }
@@ -124,16 +156,21 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
             let dest = Destinations { figures_dir: out.clone(), out_dir: out };
             let output = pipeline::merge(&exp, &registry, &shards, &dest, PipelineOptions { run: run_opts, force })?;
             for f in output.files {
-                println!("wrote {}", f.display());
+                stdout.line(format_args!("wrote {}", f.display()))?;
             }
         }
         Command::List => {
-            println!("estimators:");
+            stdout.line("estimators:")?;
             for r in registry.entries() {
-                println!("  {:<18} {}", r.name, r.summary);
+                stdout.line(format_args!("  {:<18} {}", r.name, r.summary))?;
             }
-            println!("experiments:");
-            let dir = pipeline::shipped("");
+            // The experiments of the working directory: `./experiments/*.toml` in a checkout,
+            // else `./*.toml`.
+            let dir = [PathBuf::from("experiments"), PathBuf::from(".")]
+                .into_iter()
+                .find(|d| d.is_dir())
+                .unwrap_or_else(|| PathBuf::from("."));
+            stdout.line(format_args!("experiments in {}:", dir.display()))?;
             let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
                 .map_err(|e| ExperimentError::io(&dir, e))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
@@ -142,8 +179,8 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
             files.sort();
             for f in files {
                 match config::load(&f, &registry) {
-                    Ok(e) => println!("  {:<32} {} case(s): {}", f.display(), e.cases.len(), e.description),
-                    Err(err) => println!("  {:<32} invalid: {err}", f.display()),
+                    Ok(e) => stdout.line(format_args!("  {:<32} {} case(s): {}", f.display(), e.cases.len(), e.description))?,
+                    Err(err) => stdout.line(format_args!("  {:<32} invalid: {err}", f.display()))?,
                 }
             }
         }
@@ -151,25 +188,27 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
     Ok(())
 }
 
+fn start(cli: &Cli) -> Result<(), ExperimentError> {
+    let threads = cli.threads.unwrap_or(0);
+    if cli.threads.is_some_and(|n| n == 0 || n > MAX_THREADS) {
+        return Err(ExperimentError::Usage(format!("--threads {threads}: must be in 1..={MAX_THREADS}")));
+    }
+    // Built here, not lazily on first use, so a failure to spawn is an error, not a panic.
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .map_err(|e| ExperimentError::Threads { threads, reason: e.to_string() })?;
+    output::install_signal_handlers()
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(n) = cli.threads {
-        let pool =
-            rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("cannot start the thread pool");
-        if let Err(e) = pool {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(1);
-        }
-    }
-    match run(cli) {
+    match start(&cli).and_then(|()| run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            if e.is_input_error() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::from(1)
-            }
+            ExitCode::from(e.exit_code())
         }
     }
 }

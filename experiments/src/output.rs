@@ -1,16 +1,61 @@
-//! Atomic file output and result-directory manifests.
+//! Atomic file output, the output-directory lock, interrupt handling and result-directory
+//! manifests.
 //!
-//! Every file is written to a temporary file beside its destination, flushed, synced and
-//! renamed into place, so an interrupted run leaves the previous file or none, never a
-//! truncated one.
+//! Every file is written to a temporary file beside its destination (`tempfile`), flushed,
+//! synced and persisted (renamed) into place, so an interrupted run leaves the previous file
+//! or none, never a truncated one. The temporary goes away on every failure path: a failed
+//! write, flush, sync or rename drops it, and SIGINT/SIGTERM remove every live temporary
+//! before the process exits with 130/143. Temporaries are named `.<file>.tmp<pid>.<random>`,
+//! so one left by a killed process (SIGKILL, power loss) is recognised and removed by the
+//! next run into the directory.
 
+use std::collections::BTreeSet;
 use std::fs;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard, OnceLock};
 
 use serde::{Deserialize, Serialize};
+use tempfile::NamedTempFile;
 
-use crate::error::ExperimentError;
+use crate::config::fnv1a;
+use crate::error::{ExperimentError, EXIT_SIGINT, EXIT_SIGTERM};
+
+/// Temporaries being written, removed by the signal handler.
+fn live() -> MutexGuard<'static, BTreeSet<PathBuf>> {
+    static LIVE: OnceLock<Mutex<BTreeSet<PathBuf>>> = OnceLock::new();
+    LIVE.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Handles SIGINT and SIGTERM: removes every temporary being written, prints a message and
+/// exits with 130 or 143. Outputs already persisted stay; none is half-written.
+///
+/// SIGXFSZ (a file-size limit reached) is caught too, so the write fails with an error the
+/// program reports and cleans up after, instead of the signal killing it.
+pub fn install_signal_handlers() -> Result<(), ExperimentError> {
+    use signal_hook::consts::{SIGINT, SIGTERM, SIGXFSZ};
+    let file_too_large = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    signal_hook::flag::register(SIGXFSZ, file_too_large)
+        .map_err(|e| ExperimentError::Internal(format!("cannot install the SIGXFSZ handler: {e}")))?;
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .map_err(|e| ExperimentError::Internal(format!("cannot install the signal handlers: {e}")))?;
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                // Holding the set keeps a commit from registering or persisting meanwhile.
+                let set = live();
+                for tmp in set.iter() {
+                    let _ = fs::remove_file(tmp);
+                }
+                let (name, code) = if sig == SIGINT { ("SIGINT", EXIT_SIGINT) } else { ("SIGTERM", EXIT_SIGTERM) };
+                eprintln!("vsloss: interrupted by {name}; no partial output left");
+                std::process::exit(code.into());
+            }
+        })
+        .map_err(|e| ExperimentError::Internal(format!("cannot start the signal thread: {e}")))?;
+    Ok(())
+}
 
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExperimentError> {
@@ -19,23 +64,53 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExperimentError> {
     w.commit()
 }
 
-/// A file being written; it appears at its path only on [`AtomicFile::commit`].
+/// A file being written; it appears at its path only on [`AtomicFile::commit`], and its
+/// temporary is removed if it is dropped uncommitted or the commit fails.
 pub struct AtomicFile {
     path: PathBuf,
     tmp: PathBuf,
-    writer: Option<BufWriter<fs::File>>,
+    writer: Option<BufWriter<NamedTempFile>>,
 }
 
 impl AtomicFile {
     /// Starts writing `path` (creating its directory).
     pub fn create(path: &Path) -> Result<Self, ExperimentError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            fs::create_dir_all(dir).map_err(|e| ExperimentError::io(dir, e))?;
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        fs::create_dir_all(dir).map_err(|e| ExperimentError::io(dir, e))?;
+        if path.is_dir() {
+            return Err(ExperimentError::io(path, std::io::Error::other("is a directory, not a file")));
         }
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-        let file = fs::File::create(&tmp).map_err(|e| ExperimentError::io(&tmp, e))?;
+        let mut set = live();
+        let file = tempfile::Builder::new()
+            .prefix(&format!(".{name}.tmp{}.", std::process::id()))
+            // An ordinary output file (0644 less the umask), not tempfile's private 0600.
+            .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644))
+            .tempfile_in(dir)
+            .map_err(|e| ExperimentError::io(path, e))?;
+        let tmp = file.path().to_path_buf();
+        set.insert(tmp.clone());
         Ok(AtomicFile { path: path.to_path_buf(), tmp, writer: Some(BufWriter::new(file)) })
+    }
+
+    /// Flushes, syncs and closes the temporary, to be renamed into place later by
+    /// [`PendingFile::commit`] (for outputs committed as a set; holds no open file).
+    pub fn finish(mut self) -> Result<PendingFile, ExperimentError> {
+        let Some(w) = self.writer.take() else {
+            return Err(ExperimentError::Internal(format!("{}: finished twice", self.path.display())));
+        };
+        let finished = (|| {
+            let file = w.into_inner().map_err(|e| ExperimentError::io(&self.path, e.into_error()))?;
+            file.as_file().sync_all().map_err(|e| ExperimentError::io(&self.path, e))?;
+            Ok(file.into_temp_path())
+        })();
+        match finished {
+            Ok(tmp) => Ok(PendingFile { path: std::mem::take(&mut self.path), tmp: Some(tmp), name: self.tmp.clone() }),
+            Err(e) => {
+                live().remove(&self.tmp);
+                Err(e)
+            }
+        }
     }
 
     /// Flushes, syncs and renames into place.
@@ -43,9 +118,15 @@ impl AtomicFile {
         let Some(w) = self.writer.take() else {
             return Ok(());
         };
-        let file = w.into_inner().map_err(|e| ExperimentError::io(&self.tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| ExperimentError::io(&self.tmp, e))?;
-        fs::rename(&self.tmp, &self.path).map_err(|e| ExperimentError::io(&self.path, e))
+        let result = (|| {
+            let file = w.into_inner().map_err(|e| ExperimentError::io(&self.path, e.into_error()))?;
+            file.as_file().sync_all().map_err(|e| ExperimentError::io(&self.path, e))?;
+            // On failure the returned handle is dropped here, which removes the temporary.
+            file.persist(&self.path).map_err(|e| ExperimentError::io(&self.path, e.error))?;
+            Ok(())
+        })();
+        live().remove(&self.tmp);
+        result
     }
 }
 
@@ -66,26 +147,149 @@ impl Write for AtomicFile {
 
 impl Drop for AtomicFile {
     fn drop(&mut self) {
-        if self.writer.take().is_some() {
-            let _ = fs::remove_file(&self.tmp);
+        if let Some(w) = self.writer.take() {
+            // Drop the file without flushing its buffer: `NamedTempFile` removes it.
+            let (file, _) = w.into_parts();
+            drop(file);
+            live().remove(&self.tmp);
         }
     }
 }
 
-#[derive(Debug, Serialize, Deserialize)]
-struct Manifest {
-    experiment: String,
-    hash: String,
+/// A written, closed temporary waiting to be renamed into place; dropping it removes it.
+pub struct PendingFile {
+    path: PathBuf,
+    tmp: Option<tempfile::TempPath>,
+    name: PathBuf,
+}
+
+impl PendingFile {
+    /// The destination.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Renames the temporary into place.
+    pub fn commit(mut self) -> Result<PathBuf, ExperimentError> {
+        let result = match self.tmp.take() {
+            // On failure the returned path is dropped here, which removes the temporary.
+            Some(tmp) => tmp.persist(&self.path).map_err(|e| ExperimentError::io(&self.path, e.error)),
+            None => Ok(()),
+        };
+        live().remove(&self.name);
+        result.map(|()| std::mem::take(&mut self.path))
+    }
+}
+
+impl Drop for PendingFile {
+    fn drop(&mut self) {
+        if let Some(tmp) = self.tmp.take() {
+            drop(tmp);
+            live().remove(&self.name);
+        }
+    }
+}
+
+/// Whether `name` is a temporary of [`AtomicFile`] whose process is gone.
+fn stale_temporary(name: &str) -> bool {
+    let Some(rest) = name.strip_prefix('.') else { return false };
+    let Some((_, after)) = rest.rsplit_once(".tmp") else { return false };
+    let Some((pid, _)) = after.split_once('.') else { return false };
+    match pid.parse::<u32>() {
+        Ok(pid) => pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists(),
+        Err(_) => false,
+    }
+}
+
+/// Removes temporaries left in `dir` by processes that no longer exist; returns them.
+pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = fs::read_dir(dir) else { return Vec::new() };
+    let mut removed = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if stale_temporary(&name) && fs::remove_file(e.path()).is_ok() {
+            removed.push(e.path());
+        }
+    }
+    removed.sort();
+    removed
+}
+
+/// An exclusive advisory lock on an output directory, held while a run writes there; the
+/// operating system releases it when the process ends, however it ends.
+#[derive(Debug)]
+pub struct OutputLock {
+    _file: fs::File,
+}
+
+/// The lock file of an output directory.
+pub const LOCK_FILE: &str = ".vsloss.lock";
+
+impl OutputLock {
+    /// Locks `dir` (creating it), or fails at once if another process holds it.
+    pub fn acquire(dir: &Path) -> Result<Self, ExperimentError> {
+        fs::create_dir_all(dir).map_err(|e| ExperimentError::io(dir, e))?;
+        let path = dir.join(LOCK_FILE);
+        let file = fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| ExperimentError::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => Ok(OutputLock { _file: file }),
+            Err(fs::TryLockError::WouldBlock) => Err(ExperimentError::Locked { path }),
+            Err(fs::TryLockError::Error(e)) => Err(ExperimentError::io(&path, e)),
+        }
+    }
+}
+
+/// One file a manifest vouches for.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ManifestFile {
+    /// Path relative to the manifest's directory, or absolute if outside it.
+    pub path: String,
+    /// FNV-1a 64 of its bytes, hex.
+    pub fnv1a: String,
+}
+
+/// What a result directory's `<name>.manifest.json` records.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Experiment name.
+    pub experiment: String,
+    /// Configuration hash, hex.
+    pub hash: String,
+    /// Every file written for this configuration.
+    #[serde(default)]
+    pub files: Vec<ManifestFile>,
+}
+
+impl Manifest {
+    /// The listed files as paths.
+    pub fn paths(&self, dir: &Path) -> Vec<PathBuf> {
+        self.files.iter().map(|f| absolute(&dir.join(&f.path))).collect()
+    }
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// Reads the manifest of experiment `name` in `dir`, if any (`Err(())` if unreadable).
+pub fn read_manifest(dir: &Path, name: &str) -> Option<Result<Manifest, ()>> {
+    let text = fs::read_to_string(manifest_path(dir, name)).ok()?;
+    Some(serde_json::from_str::<Manifest>(&text).map_err(|_| ()))
 }
 
 /// Checks that `dir` holds no results of `name` from another configuration (unless
 /// `force`). Call before any output is written; [`write_manifest`] after.
 pub fn check_manifest(dir: &Path, name: &str, hash: u64, force: bool) -> Result<(), ExperimentError> {
     let path = manifest_path(dir, name);
-    let Ok(text) = fs::read_to_string(&path) else {
-        return Ok(());
+    let found = match read_manifest(dir, name) {
+        None => return Ok(()),
+        Some(m) => m.ok().and_then(|m| u64::from_str_radix(&m.hash, 16).ok()),
     };
-    let found = serde_json::from_str::<Manifest>(&text).ok().and_then(|m| u64::from_str_radix(&m.hash, 16).ok());
     match found {
         Some(h) if h == hash || force => Ok(()),
         None if force => Ok(()),
@@ -94,11 +298,49 @@ pub fn check_manifest(dir: &Path, name: &str, hash: u64, force: bool) -> Result<
     }
 }
 
-/// Records which configuration produced the results in `dir`.
-pub fn write_manifest(dir: &Path, name: &str, hash: u64) -> Result<(), ExperimentError> {
-    let m = Manifest { experiment: name.to_string(), hash: format!("{hash:016x}") };
-    let text = serde_json::to_string_pretty(&m).map_err(|e| ExperimentError::io(dir, std::io::Error::other(e)))?;
-    write_atomic(&manifest_path(dir, name), format!("{text}\n").as_bytes())
+/// Refuses to write any of `files` that another experiment's manifest in `dir` lists.
+pub fn check_ownership(dir: &Path, name: &str, files: &[PathBuf]) -> Result<(), ExperimentError> {
+    let Ok(entries) = fs::read_dir(dir) else { return Ok(()) };
+    let ours: BTreeSet<PathBuf> = files.iter().map(|p| absolute(p)).collect();
+    let mut others: Vec<String> = entries
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_suffix(".manifest.json")).map(String::from))
+        .filter(|n| n != name)
+        .collect();
+    others.sort();
+    for other in others {
+        let Some(Ok(m)) = read_manifest(dir, &other) else { continue };
+        if let Some(p) = m.paths(dir).into_iter().find(|p| ours.contains(p)) {
+            return Err(ExperimentError::FileOwned { path: p, owner: other });
+        }
+    }
+    Ok(())
+}
+
+/// Records which configuration produced the results in `dir` and every file it wrote
+/// (hashed as they are on disk now). Files that the previous manifest of `name` listed and
+/// this one does not are removed; returns them.
+pub fn write_manifest(dir: &Path, name: &str, hash: u64, files: &[PathBuf]) -> Result<Vec<PathBuf>, ExperimentError> {
+    let base = absolute(dir);
+    let mut listed = Vec::with_capacity(files.len());
+    for f in files {
+        let bytes = fs::read(f).map_err(|e| ExperimentError::io(f, e))?;
+        let abs = absolute(f);
+        let path = abs.strip_prefix(&base).map(Path::to_path_buf).unwrap_or(abs);
+        listed.push(ManifestFile { path: path.to_string_lossy().into_owned(), fnv1a: format!("{:016x}", fnv1a(&bytes)) });
+    }
+    let m = Manifest { experiment: name.to_string(), hash: format!("{hash:016x}"), files: listed };
+    let previous = read_manifest(dir, name).and_then(Result::ok);
+    let text = serde_json::to_string_pretty(&m).map_err(|e| ExperimentError::Internal(format!("manifest: {e}")))?;
+    write_atomic(&manifest_path(dir, name), format!("{text}\n").as_bytes())?;
+    let now: BTreeSet<PathBuf> = m.paths(dir).into_iter().collect();
+    let mut removed = Vec::new();
+    for old in previous.map(|p| p.paths(dir)).unwrap_or_default() {
+        if !now.contains(&old) && fs::remove_file(&old).is_ok() {
+            removed.push(old);
+        }
+    }
+    Ok(removed)
 }
 
 fn manifest_path(dir: &Path, name: &str) -> PathBuf {
@@ -109,10 +351,16 @@ fn manifest_path(dir: &Path, name: &str) -> PathBuf {
 mod tests {
     use super::*;
 
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("vsloss-out-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
     #[test]
     fn atomic_write_leaves_no_temporary_and_abandoned_writes_leave_nothing() {
-        let dir = std::env::temp_dir().join(format!("vsloss-out-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&dir);
+        let dir = scratch("atomic");
         let p = dir.join("a.txt");
         write_atomic(&p, b"one").unwrap();
         assert_eq!(fs::read(&p).unwrap(), b"one");
@@ -124,10 +372,74 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"one");
         assert_eq!(fs::read_dir(&dir).unwrap().count(), 1);
         check_manifest(&dir, "x", 1, false).unwrap();
-        write_manifest(&dir, "x", 1).unwrap();
+        write_manifest(&dir, "x", 1, &[p.clone()]).unwrap();
         check_manifest(&dir, "x", 1, false).unwrap();
         assert!(check_manifest(&dir, "x", 2, false).is_err());
         check_manifest(&dir, "x", 2, true).unwrap();
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_failed_commit_removes_its_temporary() {
+        let dir = scratch("failed");
+        // A directory where the output file goes: the rename fails.
+        let target = dir.join("out.csv");
+        fs::create_dir_all(target.join("inner")).unwrap();
+        assert!(write_atomic(&target, b"x").is_err());
+        let mut w = AtomicFile::create(&dir.join("b.csv")).unwrap();
+        w.write_all(b"y").unwrap();
+        fs::create_dir_all(dir.join("b.csv").join("inner")).unwrap();
+        assert!(w.commit().is_err());
+        let names: Vec<String> =
+            fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
+        assert!(live().is_empty());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn stale_temporaries_of_dead_processes_are_removed_and_live_ones_kept() {
+        let dir = scratch("stale");
+        // PIDs above the kernel's maximum (4194304) never exist.
+        fs::write(dir.join(".x_samples.csv.tmp4194399.abc123"), b"partial").unwrap();
+        let own = format!(".y.csv.tmp{}.def456", std::process::id());
+        fs::write(dir.join(&own), b"mine").unwrap();
+        fs::write(dir.join("keep.csv"), b"data").unwrap();
+        let removed = remove_stale_temporaries(&dir);
+        assert_eq!(removed, vec![dir.join(".x_samples.csv.tmp4194399.abc123")]);
+        assert!(dir.join(&own).exists() && dir.join("keep.csv").exists());
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_second_writer_is_refused_while_the_lock_is_held() {
+        let dir = scratch("lock");
+        let first = OutputLock::acquire(&dir).unwrap();
+        let err = OutputLock::acquire(&dir).unwrap_err();
+        assert!(matches!(err, ExperimentError::Locked { .. }), "{err}");
+        assert!(err.to_string().contains("another vsloss process"), "{err}");
+        drop(first);
+        OutputLock::acquire(&dir).unwrap();
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_manifest_lists_files_with_hashes_and_drops_files_of_the_previous_configuration() {
+        let dir = scratch("manifest");
+        let (a, b) = (dir.join("a.csv"), dir.join("b.svg"));
+        write_atomic(&a, b"aaa").unwrap();
+        write_atomic(&b, b"bbb").unwrap();
+        write_manifest(&dir, "e", 1, &[a.clone(), b.clone()]).unwrap();
+        let m = read_manifest(&dir, "e").unwrap().unwrap();
+        assert_eq!(m.files[0], ManifestFile { path: "a.csv".into(), fnv1a: format!("{:016x}", fnv1a(b"aaa")) });
+        // Another experiment may not overwrite a file this manifest vouches for.
+        let err = check_ownership(&dir, "f", std::slice::from_ref(&b)).unwrap_err();
+        assert!(matches!(&err, ExperimentError::FileOwned { owner, .. } if owner == "e"), "{err}");
+        check_ownership(&dir, "e", std::slice::from_ref(&b)).unwrap();
+        // A new configuration without b.svg: b.svg goes.
+        let removed = write_manifest(&dir, "e", 2, std::slice::from_ref(&a)).unwrap();
+        assert_eq!(removed, vec![absolute(&b)]);
+        assert!(!b.exists() && a.exists());
         let _ = fs::remove_dir_all(&dir);
     }
 }

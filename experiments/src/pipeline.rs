@@ -1,8 +1,11 @@
 //! From an experiment file to its outputs: runs, tables, records, figures, manifest.
 //!
-//! Outputs are staged and committed at the end, each file atomically; a configuration
-//! error stops everything before anything is written.
+//! Outputs are written to temporaries and committed at the end, each file atomically, then
+//! the manifest that lists them with their hashes; a configuration error stops everything
+//! before anything is written. One writer at a time per output directory
+//! ([`OutputLock`]).
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use vsloss_core::record::{write_csv, RunRecorder};
@@ -12,7 +15,9 @@ use crate::config::Experiment;
 use crate::engine::{self, RunOptions};
 use crate::error::ExperimentError;
 use crate::figspec::FigureSpec;
-use crate::output::{check_manifest, write_atomic, write_manifest};
+use crate::output::{
+    check_manifest, check_ownership, remove_stale_temporaries, write_manifest, AtomicFile, OutputLock, PendingFile,
+};
 use crate::render;
 use crate::results::{summary_csv, summary_markdown, CaseReport, Collector};
 
@@ -41,8 +46,8 @@ pub struct ExperimentOutput {
     pub reports: Vec<CaseReport>,
     /// Files written.
     pub files: Vec<PathBuf>,
-    /// Run-0 records of the single-run cases and of the cases drawn by record figures,
-    /// `(case index, records)`.
+    /// Run-0 records of the cases drawn by record figures, `(case index, records)` (the
+    /// records of the other single-run cases are on disk only).
     pub records: Vec<(usize, RunRecorder)>,
 }
 
@@ -53,10 +58,25 @@ pub fn file_stem(name: &str) -> String {
         .collect()
 }
 
-/// Cases whose run-0 records are needed: single-run cases and those drawn by record
+/// The records file of a case: `<experiment>.<case>_records.csv` (experiment names hold no
+/// `.`, so experiments sharing a directory never collide).
+pub fn records_file(exp: &Experiment, case: usize) -> String {
+    format!("{}.{}_records.csv", exp.name, file_stem(&exp.cases[case].name))
+}
+
+/// Cases whose run-0 records are written: single-run cases and those drawn by record
 /// figures.
 fn record_cases(exp: &Experiment) -> Vec<usize> {
     let mut out: Vec<usize> = exp.cases.iter().enumerate().filter(|(_, c)| c.runs == 1).map(|(i, _)| i).collect();
+    out.extend(figure_record_cases(exp));
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// Cases drawn by record figures: their records stay in memory for the figures.
+fn figure_record_cases(exp: &Experiment) -> Vec<usize> {
+    let mut out = Vec::new();
     for f in &exp.figures {
         let name = match f {
             FigureSpec::Trajectory3d { case, .. }
@@ -71,40 +91,66 @@ fn record_cases(exp: &Experiment) -> Vec<usize> {
             }
         }
     }
-    out.sort_unstable();
     out
 }
 
-/// Renders every output of a set of finished reports into memory.
+/// Every file the experiment writes, in the order it commits them.
+fn planned_files(exp: &Experiment, dest: &Destinations) -> Vec<PathBuf> {
+    let out = &dest.out_dir;
+    let mut files = vec![out.join(format!("{}_samples.csv", exp.name))];
+    for suffix in ["summary.csv", "summary.md", "timing.md"] {
+        files.push(out.join(format!("{}_{suffix}", exp.name)));
+    }
+    files.extend(record_cases(exp).into_iter().map(|i| out.join(records_file(exp, i))));
+    files.extend(exp.figures.iter().map(|f| dest.figures_dir.join(f.file())));
+    files
+}
+
+/// Renders every output of a set of finished reports. Records files are streamed to closed
+/// temporaries as each recorded run ends, and only the records that figures draw stay in
+/// memory; nothing is in place before [`commit`].
 fn stage(
     exp: &Experiment,
     registry: &Registry,
     dest: &Destinations,
     reports: &[CaseReport],
 ) -> Result<Staged, ExperimentError> {
-    let mut staged: Vec<(PathBuf, Vec<u8>)> = Vec::new();
     let out = &dest.out_dir;
-    staged.push((out.join(format!("{}_summary.csv", exp.name)), summary_csv(exp, reports).into_bytes()));
-    staged.push((out.join(format!("{}_summary.md", exp.name)), summary_markdown(exp, reports, false).into_bytes()));
-    staged.push((out.join(format!("{}_timing.md", exp.name)), summary_markdown(exp, reports, true).into_bytes()));
+    let mut files = Vec::new();
+    let mut pend = |path: PathBuf, bytes: &[u8]| -> Result<(), ExperimentError> {
+        let mut f = AtomicFile::create(&path)?;
+        f.write_all(bytes).map_err(|e| ExperimentError::io(&path, e))?;
+        files.push(f.finish()?);
+        Ok(())
+    };
+    pend(out.join(format!("{}_summary.csv", exp.name)), summary_csv(exp, reports).as_bytes())?;
+    pend(out.join(format!("{}_summary.md", exp.name)), summary_markdown(exp, reports, false).as_bytes())?;
+    pend(out.join(format!("{}_timing.md", exp.name)), summary_markdown(exp, reports, true).as_bytes())?;
+    let drawn = figure_record_cases(exp);
     let mut records: Vec<(usize, RunRecorder)> = Vec::new();
     for i in record_cases(exp) {
         let rec = engine::record_run(&exp.cases[i], registry, 0)?;
-        let mut bytes = Vec::new();
-        write_csv(&rec.rows, &mut bytes).map_err(|e| ExperimentError::io(out, e))?;
-        staged.push((out.join(format!("{}_records.csv", file_stem(&exp.cases[i].name))), bytes));
-        records.push((i, rec));
+        let path = out.join(records_file(exp, i));
+        let mut f = AtomicFile::create(&path)?;
+        write_csv(&rec.rows, &mut f).map_err(|e| ExperimentError::io(&path, e))?;
+        files.push(f.finish()?);
+        if drawn.contains(&i) {
+            records.push((i, rec));
+        }
     }
     for fig in &exp.figures {
         let svg = render::figure(exp, fig, reports, &records)?;
-        staged.push((dest.figures_dir.join(fig.file()), svg.into_bytes()));
+        let path = dest.figures_dir.join(fig.file());
+        let mut f = AtomicFile::create(&path)?;
+        f.write_all(svg.as_bytes()).map_err(|e| ExperimentError::io(&path, e))?;
+        files.push(f.finish()?);
     }
-    Ok(Staged { files: staged, records })
+    Ok(Staged { files, records })
 }
 
-/// Outputs rendered in memory, and the records they were drawn from.
+/// Outputs written to closed temporaries, and the records the figures were drawn from.
 struct Staged {
-    files: Vec<(PathBuf, Vec<u8>)>,
+    files: Vec<PendingFile>,
     records: Vec<(usize, RunRecorder)>,
 }
 
@@ -117,16 +163,16 @@ fn commit(
     let (series_path, collector) = series;
     let collector = collector.into_committed()?;
     let mut files = vec![series_path];
-    for (path, bytes) in staged.files {
-        write_atomic(&path, &bytes)?;
-        files.push(path);
+    for f in staged.files {
+        files.push(f.commit()?);
     }
-    write_manifest(&dest.out_dir, &exp.name, exp.hash)?;
+    write_manifest(&dest.out_dir, &exp.name, exp.hash, &files)?;
     Ok(ExperimentOutput { reports: collector.reports, files, records: staged.records })
 }
 
-/// Checks the manifest, streams the cases that `fill` produces into the series CSV, then
-/// stages and commits every other output.
+/// Locks the output directory, removes stale temporaries, checks the manifest and that no
+/// output replaces another experiment's file, streams the cases that `fill` produces into
+/// the series CSV, then stages and commits every other output.
 fn produce(
     exp: &Experiment,
     registry: &Registry,
@@ -134,7 +180,17 @@ fn produce(
     options: PipelineOptions,
     fill: impl FnOnce(&mut Collector) -> Result<(), ExperimentError>,
 ) -> Result<ExperimentOutput, ExperimentError> {
+    let _lock = OutputLock::acquire(&dest.out_dir)?;
+    remove_stale_temporaries(&dest.out_dir);
+    if dest.figures_dir != dest.out_dir {
+        remove_stale_temporaries(&dest.figures_dir);
+    }
     check_manifest(&dest.out_dir, &exp.name, exp.hash, options.force)?;
+    let planned = planned_files(exp, dest);
+    check_ownership(&dest.out_dir, &exp.name, &planned)?;
+    if let Some(dir) = planned.iter().find(|p| p.is_dir()) {
+        return Err(ExperimentError::io(dir, std::io::Error::other("is a directory where an output file goes")));
+    }
     let series = dest.out_dir.join(format!("{}_samples.csv", exp.name));
     let mut collector = Collector::new(Some(&series))?;
     fill(&mut collector)?;
