@@ -293,9 +293,27 @@ fn hostile_configurations() {
         ("rmse_window 3", &[("rmse_window", toml::Value::Array(vec![1.0.into(), 2.0.into(), 3.0.into()]))]),
         ("rmse_window 1", &[("rmse_window", toml::Value::Array(vec![1.0.into()]))]),
         ("loss without duration", &[("base.losses.start", 0.2.into())]),
-        ("grid out of range", &[("grid", toml::Value::Table(toml::from_str("\"sensors.pixel_sigma\" = [1.0, -2.0]").unwrap()))]),
-        ("grid huge names", &[("grid", toml::Value::Table(toml::from_str(&format!("\"sensors.pixel_sigma\" = [1.0]\n\"estimator.n_pc\" = [5]\n\"scenario.depth_in_l\" = [\"{}\"]", "x".repeat(250))).unwrap()))]),
-        ("grid name chars", &[("grid", toml::Value::Table(toml::from_str("\"scenario.depth_in_l\" = [\"a b\"]").unwrap()))]),
+        (
+            "grid out of range",
+            &[("grid", toml::Value::Table(toml::from_str("\"sensors.pixel_sigma\" = [1.0, -2.0]").unwrap()))],
+        ),
+        (
+            "grid huge names",
+            &[(
+                "grid",
+                toml::Value::Table(
+                    toml::from_str(&format!(
+                        "\"sensors.pixel_sigma\" = [1.0]\n\"estimator.n_pc\" = [5]\n\"scenario.depth_in_l\" = [\"{}\"]",
+                        "x".repeat(250)
+                    ))
+                    .unwrap(),
+                ),
+            )],
+        ),
+        (
+            "grid name chars",
+            &[("grid", toml::Value::Table(toml::from_str("\"scenario.depth_in_l\" = [\"a b\"]").unwrap()))],
+        ),
     ];
     for (label, sets) in collisions {
         let mut t = template();
@@ -353,11 +371,18 @@ fn fault_injection() {
     // A full disk: file-size limits of 1 KiB to 1 MiB (ulimit -f counts 1 KiB blocks).
     for blocks in [1, 8, 64, 1024] {
         let out = root.join(format!("full{blocks}"));
-        let o = vsloss(&["-q", "run", "long.toml", "--out", out.to_str().unwrap()], &root, Some(&format!("ulimit -f {blocks}")));
+        let o = vsloss(
+            &["-q", "run", "long.toml", "--out", out.to_str().unwrap()],
+            &root,
+            Some(&format!("ulimit -f {blocks}")),
+        );
         let failed = o.code == Some(1) && o.stderr.contains("error:");
         let manifest = out.join("long.manifest.json").exists();
-        if !(failed && !manifest) && o.code != Some(0) {
-            failures.push(format!("ulimit -f {blocks}: expected exit 1 without a manifest, got {:?}: {}", o.code, o.stderr));
+        if (manifest || !failed) && o.code != Some(0) {
+            failures.push(format!(
+                "ulimit -f {blocks}: expected exit 1 without a manifest, got {:?}: {}",
+                o.code, o.stderr
+            ));
         }
         case(&format!("ulimit -f {blocks}"), o, &out, &[1], &mut failures);
         let _ = fs::remove_dir_all(&out);
@@ -378,12 +403,23 @@ fn fault_injection() {
     }
     let shard_dir = root.join("shard-dir");
     fs::create_dir_all(&shard_dir).unwrap();
-    let o = vsloss(&["-q", "run", "long.toml", "--shard", "0/2", "--shard-out", shard_dir.to_str().unwrap()], &root, None);
+    let o =
+        vsloss(&["-q", "run", "long.toml", "--shard", "0/2", "--shard-out", shard_dir.to_str().unwrap()], &root, None);
     case("--shard-out a directory", o, &shard_dir, &[1], &mut failures);
     // Shard arguments that overflow, and thread counts that cannot be served.
-    for s in ["1229782938247303441/1229782938247303442", "18446744073709551614/18446744073709551615", "3/2", "x/2", "18446744073709551616/1"] {
+    for s in [
+        "1229782938247303441/1229782938247303442",
+        "18446744073709551614/18446744073709551615",
+        "3/2",
+        "x/2",
+        "18446744073709551616/1",
+    ] {
         let out = root.join("shards");
-        let o = vsloss(&["-q", "run", "long.toml", "--shard", s, "--shard-out", out.join("s.jsonl").to_str().unwrap()], &root, None);
+        let o = vsloss(
+            &["-q", "run", "long.toml", "--shard", s, "--shard-out", out.join("s.jsonl").to_str().unwrap()],
+            &root,
+            None,
+        );
         case(&format!("--shard {s}"), o, &out, &[], &mut failures);
         let _ = fs::remove_dir_all(&out);
     }
@@ -406,7 +442,9 @@ fn fault_injection() {
             .unwrap();
         // Wait until the run writes (its samples temporary exists).
         let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(20) && !files(&out).iter().any(|p| p.to_string_lossy().contains(".tmp")) {
+        while t0.elapsed() < Duration::from_secs(20)
+            && !files(&out).iter().any(|p| p.to_string_lossy().contains(".tmp"))
+        {
             std::thread::sleep(Duration::from_millis(5));
         }
         let started = files(&out).iter().any(|p| p.to_string_lossy().contains(".tmp"));
@@ -438,7 +476,13 @@ fn fault_injection() {
     let status = child.wait_timeout(TIME_BOUND).unwrap();
     let mut stderr = String::new();
     let _ = child.stderr.take().unwrap().read_to_string(&mut stderr);
-    case("list | (closed pipe)", Outcome { code: status.and_then(|s| s.code()), stderr, timed_out: status.is_none() }, &root, &[], &mut failures);
+    case(
+        "list | (closed pipe)",
+        Outcome { code: status.and_then(|s| s.code()), stderr, timed_out: status.is_none() },
+        &root,
+        &[],
+        &mut failures,
+    );
     let o = vsloss(&["list"], &root, Some("exec > /dev/full"));
     if o.code != Some(1) {
         failures.push(format!("list > /dev/full: expected exit 1, got {:?}", o.code));
@@ -463,7 +507,11 @@ fn corrupted_shards() {
     let root = scratch("shards");
     long_experiment(&root, 25);
     for i in 0..2 {
-        let o = vsloss(&["-q", "run", "long.toml", "--shard", &format!("{i}/2"), "--shard-out", &format!("s{i}.jsonl")], &root, None);
+        let o = vsloss(
+            &["-q", "run", "long.toml", "--shard", &format!("{i}/2"), "--shard-out", &format!("s{i}.jsonl")],
+            &root,
+            None,
+        );
         assert_eq!(o.code, Some(0), "{}", o.stderr);
     }
     let original = fs::read_to_string(root.join("s1.jsonl")).unwrap();
@@ -481,9 +529,10 @@ fn corrupted_shards() {
         ("runs = []".into(), with(&|b| b["runs"] = serde_json::json!([]))),
         ("samples truncated".into(), with(&|b| b["samples"].as_array_mut().unwrap().truncate(3))),
         ("valid > runs".into(), with(&|b| b["samples"][0]["valid"] = serde_json::json!(1000))),
-        ("histogram 2^64-1".into(), with(&|b| {
-            b["samples"][5]["estimate_hist"]["counts"] = serde_json::json!([[0, u64::MAX], [1, 1]])
-        })),
+        (
+            "histogram 2^64-1".into(),
+            with(&|b| b["samples"][5]["estimate_hist"]["counts"] = serde_json::json!([[0, u64::MAX], [1, 1]])),
+        ),
         ("negative m2".into(), with(&|b| b["samples"][5]["true_depth"]["m2"] = serde_json::json!(-1.0))),
         ("run counts".into(), with(&|b| b["runs"][0]["valid"] = serde_json::json!(u64::MAX))),
         ("wrong block".into(), with(&|b| b["block"] = serde_json::json!(7))),

@@ -66,13 +66,22 @@ fn run_in_pool(threads: usize, file: &Path, out: &Path) -> Vec<(String, Vec<u8>)
     read_outputs(out)
 }
 
-/// Every output except the timing table, sorted by name.
+/// Every output except the timing table (and the lock file), sorted by name; the manifest
+/// without the timing table's hash.
 fn read_outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| !p.to_string_lossy().ends_with("_timing.md"))
-        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .filter(|p| !p.to_string_lossy().ends_with("_timing.md") && !p.ends_with(".vsloss.lock"))
+        .map(|p| {
+            let mut bytes = std::fs::read(&p).unwrap();
+            if p.to_string_lossy().ends_with(".manifest.json") {
+                let mut m: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                m["files"].as_array_mut().unwrap().retain(|f| !f["path"].as_str().unwrap().ends_with("_timing.md"));
+                bytes = serde_json::to_vec(&m).unwrap();
+            }
+            (p.file_name().unwrap().to_string_lossy().into_owned(), bytes)
+        })
         .collect();
     v.sort();
     v
@@ -86,7 +95,8 @@ fn same_seed_same_bytes_for_one_and_two_threads() {
     let two = run_in_pool(2, &file, &dir.join("two"));
     let names: Vec<&str> = one.iter().map(|(n, _)| n.as_str()).collect();
     assert!(names.contains(&"small_samples.csv"), "{names:?}");
-    assert!(names.contains(&"single_records.csv"), "{names:?}");
+    assert!(names.contains(&"small.single_records.csv"), "{names:?}");
+    assert!(names.contains(&"small.manifest.json"), "{names:?}");
     assert!(names.contains(&"depth.svg"), "{names:?}");
     assert_eq!(one.len(), two.len());
     for ((na, a), (nb, b)) in one.iter().zip(&two) {
@@ -118,7 +128,12 @@ fn shards_merged_equal_a_single_run() {
     // Order on the command line does not matter.
     let reversed: Vec<PathBuf> = shards.iter().rev().cloned().collect();
     pipeline::merge(&exp, &registry, &reversed, &dest, PipelineOptions::default()).unwrap();
-    assert_eq!(single, read_outputs(&out));
+    let merged = read_outputs(&out);
+    assert_eq!(single.len(), merged.len());
+    for ((na, a), (nb, b)) in single.iter().zip(&merged) {
+        assert_eq!(na, nb);
+        assert!(a == b, "{na} differs between a single run and merged shards");
+    }
     // A missing shard is an error, not a partial result.
     let err =
         pipeline::merge(&exp, &registry, &shards[..2], &dest, PipelineOptions { force: true, ..Default::default() })

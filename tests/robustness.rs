@@ -1074,3 +1074,226 @@ proptest! {
         prop_assert!(r.is_ok(), "panicked on {:?}", text);
     }
 }
+
+// --- issue 12: reliability, second round -------------------------------------------
+
+const FAST: &str =
+    "name = \"t\"\nruns = 2\n[base.scenario]\nduration = 1.0\n[base.estimator]\nname = \"paper-eq24\"\nn_pc = 5\n";
+
+fn config_error(text: &str) -> ConfigError {
+    parse(text, &Registry::builtin()).map(|_| ()).expect_err("the configuration must be refused")
+}
+
+/// Item 1: the triggers of the SVD hang are refused with located errors, and the SVD
+/// fallback itself returns (holding still) on overflowing features, so a run that gets
+/// such features anyway ends as diverged.
+#[test]
+fn issue12_1_overflowing_features_are_refused_and_the_svd_fallback_ends() {
+    for (extra, key, line) in [
+        ("[base.sensors]\npixel_sigma = 1e170\n", "base.sensors.pixel_sigma", 9),
+        (
+            "[base.sensors]\noutlier_half_width = 1e300\noutlier_probability = 0.5\n",
+            "base.sensors.outlier_half_width",
+            9,
+        ),
+        ("[base.scenario.camera]\nfocal = 1e-160\n", "base.scenario.camera.focal", 9),
+    ] {
+        let err = config_error(&format!("{FAST}{extra}"));
+        assert_eq!(err.key, key, "{err}");
+        assert_eq!(err.location.map(|l| l.0), Some(line), "{err}");
+    }
+    let law = vsloss_core::ibvs::IbvsLaw { gain: 0.5, mean_interaction: false };
+    let huge = |x: f64| vsloss_core::ibvs::ControlPoint { s: [x, -x], s_star: [0.1, 0.1], z: 1.0, z_star: 1.0 };
+    let out = law.control_svd(&[huge(1e160), huge(2e160), huge(-3e160)]);
+    assert_eq!(out.status, ControlStatus::HeldStill);
+    assert_eq!(out.screw, nalgebra::Vector6::zeros());
+    // Past validation (the core API), the same noise ends the run as diverged.
+    let sensors = SensorConfig { pixel_sigma: 1e170, ..SensorConfig::default() };
+    let s = spec(Scenario { duration: 0.15, ..short(0.15) }, sensors, LossSchedule::default());
+    let (out, _) = run_named(&s, "paper-eq24");
+    assert!(matches!(out.status, RunStatus::Diverged { .. }), "{:?}", out.status);
+}
+
+/// Item 19: a huge gain overflows the pose; the run is diverged, at the last finite pose.
+#[test]
+fn issue12_19_a_non_finite_camera_state_is_a_divergence() {
+    let s = spec(Scenario { gain: 1e300, ..short(1.0) }, SensorConfig::default(), LossSchedule::default());
+    let (out, rec) = run_named(&s, "paper-eq24");
+    assert!(matches!(out.status, RunStatus::Diverged { .. }), "{:?}", out.status);
+    assert_csv_finite(&rec);
+    let err = config_error(&FAST.replace("duration = 1.0", "duration = 1.0\ngain = 1e300"));
+    assert_eq!(err.key, "base.scenario.gain", "{err}");
+}
+
+/// Item 3: shard ranges are computed without overflow and tile the units.
+#[test]
+fn issue12_3_shard_ranges_never_overflow_and_tile_the_units() {
+    assert_eq!(engine::shard_range(10, 1229782938247303441, 1229782938247303442), 9..10);
+    assert_eq!(engine::shard_range(10, usize::MAX - 1, usize::MAX), 9..10);
+    assert_eq!(engine::shard_range(10, 0, usize::MAX), 0..0);
+    for count in [1usize, 3, 7, 10, 11, 20] {
+        let mut next = 0;
+        for i in 0..count {
+            let r = engine::shard_range(10, i, count);
+            assert_eq!(r.start, next, "shard {i}/{count}");
+            next = r.end;
+        }
+        assert_eq!(next, 10, "{count} shards");
+    }
+}
+
+/// Item 6: everything that changes a result byte is in the hash; a run of seed 43 into a
+/// seed-42 result directory is refused.
+#[test]
+fn issue12_6_seed_runs_and_names_are_in_the_configuration_hash() {
+    let reg = Registry::builtin();
+    let h = |t: &str| parse(t, &reg).unwrap().hash;
+    let base = h(FAST);
+    assert_ne!(base, h(&FAST.replace("runs = 2", "runs = 2\nseed = 43")));
+    assert_ne!(base, h(&FAST.replace("runs = 2", "runs = 3")));
+    assert_ne!(h(&format!("{FAST}[[case]]\nname = \"a\"\n")), h(&format!("{FAST}[[case]]\nname = \"b\"\n")));
+    assert_ne!(
+        h(&format!("{FAST}[[case]]\nname = \"a\"\n")),
+        h(&format!("{FAST}[[case]]\nname = \"a\"\nlabel = \"other\"\n"))
+    );
+    let dir = tmp("seed");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("s42.toml"), FAST.replace("runs = 2", "runs = 2\nseed = 42")).unwrap();
+    std::fs::write(dir.join("s43.toml"), FAST.replace("runs = 2", "runs = 2\nseed = 43")).unwrap();
+    assert_eq!(vsloss(&["-q", "run", "s42.toml", "--out", "o"], &dir).0, 0);
+    let (code, err) = vsloss(&["-q", "run", "s43.toml", "--out", "o"], &dir);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("different configuration"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Item 7: a second writer into a locked output directory is refused at once.
+#[test]
+fn issue12_7_a_second_writer_into_one_output_directory_is_refused() {
+    let reg = Registry::builtin();
+    let exp = parse(FAST, &reg).unwrap();
+    let dir = tmp("lock");
+    let held = vsloss_experiments::output::OutputLock::acquire(&dir).unwrap();
+    let dest = Destinations { out_dir: dir.clone(), figures_dir: dir.clone() };
+    let opts = PipelineOptions { run: RunOptions { quiet: true }, force: false };
+    let err = pipeline::run(&exp, &reg, &dest, opts).unwrap_err();
+    assert!(matches!(err, vsloss_experiments::error::ExperimentError::Locked { .. }), "{err}");
+    assert_eq!(err.exit_code(), 2);
+    assert!(!dir.join("t.manifest.json").exists());
+    drop(held);
+    pipeline::run(&exp, &reg, &dest, opts).unwrap();
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Item 8: experiments sharing an output directory keep their own records; a figure file
+/// another experiment's manifest vouches for is refused; `--force` removes the files of
+/// the previous configuration, and the manifest lists every file with its hash.
+#[test]
+fn issue12_8_experiments_sharing_a_directory_never_overwrite_each_other() {
+    let reg = Registry::builtin();
+    let with = |name: &str, fig: &str| {
+        format!(
+            "{}[[case]]\nname = \"s\"\nruns = 1\n[[case]]\nname = \"u\"\nruns = 1\n[[figure]]\nkind = \"depth_time\"\nfile = \"{fig}\"\ncase = \"s\"\n",
+            FAST.replace("name = \"t\"", &format!("name = \"{name}\""))
+        )
+    };
+    let dir = tmp("share");
+    let dest = Destinations { out_dir: dir.clone(), figures_dir: dir.clone() };
+    let opts = PipelineOptions { run: RunOptions { quiet: true }, force: false };
+    pipeline::run(&parse(&with("one", "one.svg"), &reg).unwrap(), &reg, &dest, opts).unwrap();
+    pipeline::run(&parse(&with("two", "two.svg"), &reg).unwrap(), &reg, &dest, opts).unwrap();
+    assert!(dir.join("one.s_records.csv").exists() && dir.join("two.s_records.csv").exists());
+    let err = pipeline::run(&parse(&with("three", "one.svg"), &reg).unwrap(), &reg, &dest, opts).unwrap_err();
+    assert!(err.to_string().contains("belongs to experiment `one`"), "{err}");
+    // A new configuration of `one` without case `u`: its records go, the manifest follows.
+    let fewer =
+        with("one", "one.svg").replace("[[case]]\nname = \"u\"\nruns = 1\n", "").replace("runs = 2", "runs = 3");
+    let forced = PipelineOptions { force: true, ..opts };
+    pipeline::run(&parse(&fewer, &reg).unwrap(), &reg, &dest, forced).unwrap();
+    assert!(!dir.join("one.u_records.csv").exists());
+    assert!(dir.join("two.u_records.csv").exists());
+    let m = vsloss_experiments::output::read_manifest(&dir, "one").unwrap().unwrap();
+    let listed: Vec<&str> = m.files.iter().map(|f| f.path.as_str()).collect();
+    assert_eq!(
+        listed,
+        ["one_samples.csv", "one_summary.csv", "one_summary.md", "one_timing.md", "one.s_records.csv", "one.svg"]
+    );
+    for f in &m.files {
+        let bytes = std::fs::read(dir.join(&f.path)).unwrap();
+        assert_eq!(f.fnv1a, format!("{:016x}", config::fnv1a(&bytes)));
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Items 9, 10, 16: names that collide or would break a writer are refused, located, at
+/// validation, before any run.
+#[test]
+fn issue12_9_10_16_colliding_or_unsafe_names_are_refused_at_validation() {
+    let case = |n: &str| format!("[[case]]\nname = {n:?}\n");
+    for (extra, key) in [
+        (case("a b"), "case[0].name"),
+        (case("a\rb"), "case[0].name"),
+        (case(&"a".repeat(300)), "case[0].name"),
+        (format!("{}{}", case("x[y]"), case("x_y_")), "case[1].name"),
+        ("[[case]]\nname = \"a\"\nlabel = \"a|b\"\n".into(), "case[0].label"),
+        ("[[case]]\nname = \"a\"\nlabel = \"a\\nb\"\n".into(), "case[0].label"),
+        ("[[figure]]\nkind = \"depth_time\"\ncase = \"t\"\nfile = \"a\\u0000.svg\"\n".into(), "figure[0].file"),
+        ("[[figure]]\nkind = \"depth_time\"\ncase = \"t\"\nfile = \"../a.svg\"\n".into(), "figure[0].file"),
+        ("[[figure]]\nkind = \"depth_time\"\ncase = \"t\"\nfile = \"a.svg\"\ntitle = \"\\u0001\"\n".into(), "figure[0].title"),
+        ("[[figure]]\nkind = \"depth_time\"\ncase = \"t\"\nfile = \"a.svg\"\n[[figure]]\nkind = \"depth_time\"\ncase = \"t\"\nfile = \"a.svg\"\n".into(), "figure[1].file"),
+        // A grid-generated name over the limit: 110 characters plus `[pixel_sigma=1.0]`.
+        (format!("{}[grid]\n\"sensors.pixel_sigma\" = [1.0]\n", case(&"g".repeat(110))), "case[0].name"),
+    ] {
+        let text = format!("{FAST}{extra}");
+        let err = config_error(&text);
+        assert_eq!(err.key, key, "{extra}: {err}");
+        assert!(err.location.is_some(), "{extra}: {err}");
+    }
+}
+
+/// Item 13: values set by the grid are reported at the grid value, single-loss keys as
+/// written.
+#[test]
+fn issue12_13_grid_and_single_loss_errors_are_located_as_written() {
+    let err = config_error(&format!("{FAST}[grid]\n\"sensors.pixel_sigma\" = [1.0, -2.0]\n"));
+    assert_eq!(err.key, "grid.\"sensors.pixel_sigma\"[1]");
+    assert_eq!(err.location, Some((9, 31)));
+    let err = config_error(&format!("{FAST}[base.losses]\nstart = -1.0\nduration = 0.5\n"));
+    assert_eq!(err.key, "base.losses.start");
+    assert_eq!(err.location, Some((9, 9)));
+}
+
+/// Item 15: `rmse_window` is exactly two numbers.
+#[test]
+fn issue12_15_rmse_window_takes_exactly_two_numbers() {
+    let err = config_error(&FAST.replace("runs = 2", "runs = 2\nrmse_window = [0.1, 0.5, \"junk\"]"));
+    assert_eq!((err.key.as_str(), err.location), ("rmse_window[2]", Some((3, 26))));
+    let err = config_error(&FAST.replace("runs = 2", "runs = 2\nrmse_window = [0.1, 0.5, 0.9]"));
+    assert_eq!(err.key, "rmse_window");
+    assert!(err.reason.contains("exactly two"), "{err}");
+}
+
+/// Item 18: an experiment file is read up to 16 MiB.
+#[test]
+fn issue12_18_unbounded_input_files_are_refused() {
+    let err = config::load(Path::new("/dev/zero"), &Registry::builtin()).unwrap_err();
+    assert!(err.reason.contains("larger than 16 MiB"), "{err}");
+}
+
+/// Item 20: short messages, ordered ranges, one exit code for missing input files.
+#[test]
+fn issue12_20_messages_are_short_and_missing_inputs_exit_2() {
+    let err = config_error(&FAST.replace("duration = 1.0", "duration = 1.0\nsampling_period = 1e-300"));
+    assert!(err.to_string().len() < 200, "{err}");
+    let dir = tmp("missing");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("t.toml"), FAST).unwrap();
+    assert_eq!(vsloss(&["-q", "run", "nope.toml"], &dir).0, 2);
+    assert_eq!(vsloss(&["-q", "merge", "t.toml", "nope.jsonl"], &dir).0, 2);
+    // `list` reads the working directory.
+    let out = Command::new(env!("CARGO_BIN_EXE_vsloss")).arg("list").current_dir(&dir).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("t.toml"), "{text}");
+    assert!(!text.contains("paper.toml"), "{text}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -623,13 +623,9 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
     let mut seen = BTreeMap::new();
     let mut stems = BTreeMap::new();
     for (i, c) in cases.iter().enumerate() {
+        let table = (i / n_grid).min(file.case.len().saturating_sub(1));
         let at = |reason: String| {
-            loc.error(
-                &[vec![key("case"), PathSeg::Index((i / n_grid).min(file.case.len().saturating_sub(1)))]],
-                "",
-                "name",
-                reason,
-            )
+            loc.error(&[vec![key("case"), PathSeg::Index(table)]], &format!("case[{table}]"), "name", reason)
         };
         if let Some(j) = seen.insert(c.name.clone(), i) {
             return Err(at(format!("case name `{}` is used twice (cases {j} and {i})", c.name)));

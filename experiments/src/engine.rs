@@ -20,9 +20,9 @@ use vsloss_core::simulation::{FeatureSource, Observer, RunStatus, SampleView};
 use vsloss_core::{simulate, RunSpec};
 use vsloss_estimators::Registry;
 
+use crate::config::fnv1a;
 use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
-use crate::config::fnv1a;
 use crate::output::AtomicFile;
 use crate::scheduler;
 use crate::stats::{Moments, SampleStats};
@@ -608,7 +608,12 @@ pub fn merge_shards(
         if h.first_unit > h.end_unit || h.end_unit > all.len() {
             return Err(shard_err(
                 p,
-                format!("line 1: units {}..{} are outside the experiment's {} units", h.first_unit, h.end_unit, all.len()),
+                format!(
+                    "line 1: units {}..{} are outside the experiment's {} units",
+                    h.first_unit,
+                    h.end_unit,
+                    all.len()
+                ),
             ));
         }
         headers.push((h, p.clone()));
@@ -643,9 +648,8 @@ pub fn merge_shards(
             let Some(&u) = units.get(n) else {
                 return Err(at(format!("one block more than the {} its header promises", units.len())));
             };
-            let b: BlockResult = checked_json(&line)
-                .and_then(|j| serde_json::from_str(j).map_err(|e| e.to_string()))
-                .map_err(&at)?;
+            let b: BlockResult =
+                checked_json(&line).and_then(|j| serde_json::from_str(j).map_err(|e| e.to_string())).map_err(&at)?;
             check_block(exp, u, &b).map_err(at)?;
             agg.push(b, sink)?;
             n += 1;

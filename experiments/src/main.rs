@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use std::io::Write;
 use clap::{Parser, Subcommand};
+use std::io::Write;
 use vsloss_estimators::Registry;
 use vsloss_experiments::config;
 use vsloss_experiments::engine::{self, RunOptions};
@@ -179,7 +179,12 @@ fn run_to(cli: Cli, stdout: &mut Stdout) -> Result<(), ExperimentError> {
             files.sort();
             for f in files {
                 match config::load(&f, &registry) {
-                    Ok(e) => stdout.line(format_args!("  {:<32} {} case(s): {}", f.display(), e.cases.len(), e.description))?,
+                    Ok(e) => stdout.line(format_args!(
+                        "  {:<32} {} case(s): {}",
+                        f.display(),
+                        e.cases.len(),
+                        e.description
+                    ))?,
                     Err(err) => stdout.line(format_args!("  {:<32} invalid: {err}", f.display()))?,
                 }
             }

@@ -327,7 +327,8 @@ pub fn write_manifest(dir: &Path, name: &str, hash: u64, files: &[PathBuf]) -> R
         let bytes = fs::read(f).map_err(|e| ExperimentError::io(f, e))?;
         let abs = absolute(f);
         let path = abs.strip_prefix(&base).map(Path::to_path_buf).unwrap_or(abs);
-        listed.push(ManifestFile { path: path.to_string_lossy().into_owned(), fnv1a: format!("{:016x}", fnv1a(&bytes)) });
+        listed
+            .push(ManifestFile { path: path.to_string_lossy().into_owned(), fnv1a: format!("{:016x}", fnv1a(&bytes)) });
     }
     let m = Manifest { experiment: name.to_string(), hash: format!("{hash:016x}"), files: listed };
     let previous = read_manifest(dir, name).and_then(Result::ok);
@@ -372,7 +373,7 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"one");
         assert_eq!(fs::read_dir(&dir).unwrap().count(), 1);
         check_manifest(&dir, "x", 1, false).unwrap();
-        write_manifest(&dir, "x", 1, &[p.clone()]).unwrap();
+        write_manifest(&dir, "x", 1, std::slice::from_ref(&p)).unwrap();
         check_manifest(&dir, "x", 1, false).unwrap();
         assert!(check_manifest(&dir, "x", 2, false).is_err());
         check_manifest(&dir, "x", 2, true).unwrap();

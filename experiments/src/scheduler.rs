@@ -49,8 +49,13 @@ mod tests {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             for w in [1, 3, 16, 200] {
                 let mut got = Vec::new();
-                pool.install(|| run_ordered(97, w, |i| Ok::<_, ()>(i as u64 * i as u64), &mut |x| Ok(got.push(x))))
-                    .unwrap();
+                pool.install(|| {
+                    run_ordered(97, w, |i| Ok::<_, ()>(i as u64 * i as u64), &mut |x| {
+                        got.push(x);
+                        Ok(())
+                    })
+                })
+                .unwrap();
                 assert_eq!(got, expected, "threads {threads}, window {w}");
             }
         }
@@ -59,11 +64,23 @@ mod tests {
     #[test]
     fn the_first_error_in_order_stops_the_fold() {
         let mut got = Vec::new();
-        let r = run_ordered(50, 4, |i| if i == 9 || i == 30 { Err(i) } else { Ok(i) }, &mut |x| Ok(got.push(x)));
+        let r = run_ordered(50, 4, |i| if i == 9 || i == 30 { Err(i) } else { Ok(i) }, &mut |x| {
+            got.push(x);
+            Ok(())
+        });
         assert_eq!(r, Err(9));
         assert_eq!(got, (0..9).collect::<Vec<_>>());
         let mut fed = 0;
-        let r = run_ordered(50, 4, Ok::<usize, usize>, &mut |x| if x == 5 { Err(100) } else { Ok(fed += 1) });
+        let r = run_ordered(50, 4, Ok::<usize, usize>, &mut |x| {
+            if x == 5 {
+                Err(100)
+            } else {
+                {
+                    fed += 1;
+                    Ok(())
+                }
+            }
+        });
         assert_eq!((r, fed), (Err(100), 5));
     }
 
