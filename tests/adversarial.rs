@@ -5,7 +5,8 @@
 //! bound), either a located error (exit 2 naming the file and the key or line) or a valid
 //! result (exit 0), no temporary file left, no NaN or infinity in any text output, every
 //! SVG well-formed XML. Each test prints its counts (`adversarial <group>: N cases, F
-//! failures`) and fails listing every failing case.
+//! failures`) and fails listing every failing case. `VSLOSS_BIN=<path>` runs it against
+//! another build of the binary (e.g. an older one, to see what it catches).
 
 use std::fs;
 use std::io::Read;
@@ -14,6 +15,11 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use wait_timeout::ChildExt;
+
+/// The binary under test.
+fn bin() -> String {
+    std::env::var("VSLOSS_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_vsloss").to_string())
+}
 
 /// No single case may take longer.
 const TIME_BOUND: Duration = Duration::from_secs(60);
@@ -34,7 +40,7 @@ struct Outcome {
 /// Runs `vsloss args` in `cwd`, through `bash -c` when `shell_prefix` is given (e.g. a
 /// `ulimit`), killed after [`TIME_BOUND`].
 fn vsloss(args: &[&str], cwd: &Path, shell_prefix: Option<&str>) -> Outcome {
-    let bin = env!("CARGO_BIN_EXE_vsloss");
+    let bin = bin();
     let mut cmd = match shell_prefix {
         Some(prefix) => {
             let quoted: Vec<String> = args.iter().map(|a| format!("'{}'", a.replace('\'', "'\\''"))).collect();
@@ -43,7 +49,7 @@ fn vsloss(args: &[&str], cwd: &Path, shell_prefix: Option<&str>) -> Outcome {
             c
         }
         None => {
-            let mut c = Command::new(bin);
+            let mut c = Command::new(&bin);
             c.args(args);
             c
         }
@@ -433,7 +439,7 @@ fn fault_injection() {
     // temporary of a killed run is removed by the next run.
     for (sig, code) in [("INT", 130), ("TERM", 143)] {
         let out = root.join(format!("sig{sig}"));
-        let mut child = Command::new(env!("CARGO_BIN_EXE_vsloss"))
+        let mut child = Command::new(bin())
             .args(["-q", "run", "long.toml", "--out", out.to_str().unwrap()])
             .current_dir(&root)
             .stdout(Stdio::null())
@@ -465,7 +471,7 @@ fn fault_injection() {
     let o = vsloss(&["-q", "run", "long.toml", "--out", out.to_str().unwrap()], &root, None);
     case("stale temporary of a dead process", o, &out, &[], &mut failures);
     // Closed and full standard output.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_vsloss"))
+    let mut child = Command::new(bin())
         .arg("list")
         .current_dir(&root)
         .stdout(Stdio::piped())

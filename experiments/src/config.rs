@@ -480,7 +480,14 @@ fn configuration_hash(
 
 /// FNV-1a, 64 bit: a stable hash for manifests.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
+    fnv1a_extend(FNV1A_OFFSET, bytes)
+}
+
+/// The FNV-1a 64 offset basis: the hash of no bytes.
+pub const FNV1A_OFFSET: u64 = 0xcbf29ce484222325;
+
+/// Continues an FNV-1a 64 hash `h` over `bytes` (for data read in chunks).
+pub fn fnv1a_extend(mut h: u64, bytes: &[u8]) -> u64 {
     for b in bytes {
         h ^= *b as u64;
         h = h.wrapping_mul(0x100000001b3);

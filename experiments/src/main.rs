@@ -47,7 +47,7 @@ enum Command {
     Run {
         /// The experiment (TOML).
         file: PathBuf,
-        /// Output directory (default: results/<name>).
+        /// Output directory (default: `results/<name>`).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Overwrite results from a different configuration.
@@ -56,7 +56,7 @@ enum Command {
         /// Run only share i of n (`i/n`, 0-based) and write partial accumulators.
         #[arg(long, value_name = "i/n")]
         shard: Option<String>,
-        /// Where the shard's partial accumulators go (default: <out>/<name>.shard-i-of-n.jsonl).
+        /// Where the shard's partial accumulators go (default: `<out>/<name>.shard-i-of-n.jsonl`).
         #[arg(long)]
         shard_out: Option<PathBuf>,
     },
@@ -67,7 +67,7 @@ enum Command {
         /// The shard files.
         #[arg(required = true)]
         shards: Vec<PathBuf>,
-        /// Output directory (default: results/<name>).
+        /// Output directory (default: `results/<name>`).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Overwrite results from a different configuration.

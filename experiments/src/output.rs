@@ -18,7 +18,9 @@ use std::sync::{Mutex, MutexGuard, OnceLock};
 use serde::{Deserialize, Serialize};
 use tempfile::NamedTempFile;
 
+#[cfg(test)]
 use crate::config::fnv1a;
+use crate::config::{fnv1a_extend, FNV1A_OFFSET};
 use crate::error::{ExperimentError, EXIT_SIGINT, EXIT_SIGTERM};
 
 /// Temporaries being written, removed by the signal handler.
@@ -324,11 +326,10 @@ pub fn write_manifest(dir: &Path, name: &str, hash: u64, files: &[PathBuf]) -> R
     let base = absolute(dir);
     let mut listed = Vec::with_capacity(files.len());
     for f in files {
-        let bytes = fs::read(f).map_err(|e| ExperimentError::io(f, e))?;
+        let hash = fnv1a_file(f).map_err(|e| ExperimentError::io(f, e))?;
         let abs = absolute(f);
         let path = abs.strip_prefix(&base).map(Path::to_path_buf).unwrap_or(abs);
-        listed
-            .push(ManifestFile { path: path.to_string_lossy().into_owned(), fnv1a: format!("{:016x}", fnv1a(&bytes)) });
+        listed.push(ManifestFile { path: path.to_string_lossy().into_owned(), fnv1a: format!("{hash:016x}") });
     }
     let m = Manifest { experiment: name.to_string(), hash: format!("{hash:016x}"), files: listed };
     let previous = read_manifest(dir, name).and_then(Result::ok);
@@ -342,6 +343,21 @@ pub fn write_manifest(dir: &Path, name: &str, hash: u64, files: &[PathBuf]) -> R
         }
     }
     Ok(removed)
+}
+
+/// FNV-1a 64 of a file's bytes, read in chunks (records files reach hundreds of MB).
+fn fnv1a_file(path: &Path) -> std::io::Result<u64> {
+    use std::io::Read;
+    let mut file = fs::File::open(path)?;
+    let mut buf = vec![0u8; 1 << 16];
+    let mut h = FNV1A_OFFSET;
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            return Ok(h);
+        }
+        h = fnv1a_extend(h, &buf[..n]);
+    }
 }
 
 fn manifest_path(dir: &Path, name: &str) -> PathBuf {

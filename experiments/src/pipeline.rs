@@ -13,13 +13,14 @@ use vsloss_estimators::Registry;
 
 use crate::config::Experiment;
 use crate::engine::{self, RunOptions};
+use crate::engine::{CaseAccumulator, CaseSink};
 use crate::error::ExperimentError;
 use crate::figspec::FigureSpec;
 use crate::output::{
     check_manifest, check_ownership, remove_stale_temporaries, write_manifest, AtomicFile, OutputLock, PendingFile,
 };
 use crate::render;
-use crate::results::{summary_csv, summary_markdown, CaseReport, Collector};
+use crate::results::{summary_csv, summary_markdown, CaseReport, Collector, SeriesRow};
 
 /// Where an experiment writes.
 #[derive(Debug, Clone)]
@@ -42,7 +43,9 @@ pub struct PipelineOptions {
 /// What a finished experiment produced.
 #[derive(Debug, Clone)]
 pub struct ExperimentOutput {
-    /// Per-case reports.
+    /// Per-case reports. A case that no figure draws keeps its series only while the kept
+    /// series stay within about 256 MiB; otherwise its series is empty here (it is in the
+    /// samples CSV).
     pub reports: Vec<CaseReport>,
     /// Files written.
     pub files: Vec<PathBuf>,
@@ -178,7 +181,7 @@ fn produce(
     registry: &Registry,
     dest: &Destinations,
     options: PipelineOptions,
-    fill: impl FnOnce(&mut Collector) -> Result<(), ExperimentError>,
+    fill: impl FnOnce(&mut dyn CaseSink) -> Result<(), ExperimentError>,
 ) -> Result<ExperimentOutput, ExperimentError> {
     let _lock = OutputLock::acquire(&dest.out_dir)?;
     remove_stale_temporaries(&dest.out_dir);
@@ -193,9 +196,55 @@ fn produce(
     }
     let series = dest.out_dir.join(format!("{}_samples.csv", exp.name));
     let mut collector = Collector::new(Some(&series))?;
-    fill(&mut collector)?;
+    fill(&mut SeriesBudget::new(exp, &mut collector))?;
     let staged = stage(exp, registry, dest, &collector.reports)?;
     commit(exp, dest, (series, collector), staged)
+}
+
+/// Series rows kept in memory for cases that no figure draws (about 256 MiB); past it their
+/// series are on disk only, in the samples CSV.
+const SERIES_BUDGET_BYTES: usize = 256 << 20;
+
+/// A [`CaseSink`] in front of the [`Collector`] that bounds the memory of finished cases:
+/// every case's series is streamed to the samples CSV, but kept in its report only if a
+/// figure draws the case or the kept series are within [`SERIES_BUDGET_BYTES`] (so small
+/// experiments keep every series for tables and claims, and 10 000 large cases do not
+/// accumulate).
+struct SeriesBudget<'a> {
+    collector: &'a mut Collector,
+    drawn: Vec<bool>,
+    kept_rows: usize,
+}
+
+impl<'a> SeriesBudget<'a> {
+    fn new(exp: &Experiment, collector: &'a mut Collector) -> Self {
+        let mut drawn = vec![false; exp.cases.len()];
+        for fig in &exp.figures {
+            let Ok(v) = serde_json::to_value(fig) else { continue };
+            let names =
+                v.get("case").into_iter().chain(v.get("cases").and_then(|c| c.as_array()).into_iter().flatten());
+            for name in names.filter_map(|n| n.as_str()) {
+                exp.cases.iter().enumerate().filter(|(_, c)| c.name == name).for_each(|(i, _)| drawn[i] = true);
+            }
+        }
+        SeriesBudget { collector, drawn, kept_rows: 0 }
+    }
+}
+
+impl CaseSink for SeriesBudget<'_> {
+    fn case_done(&mut self, exp: &Experiment, acc: CaseAccumulator) -> Result<(), ExperimentError> {
+        let case = acc.case;
+        self.collector.case_done(exp, acc)?;
+        let budget = SERIES_BUDGET_BYTES / std::mem::size_of::<SeriesRow>();
+        if let Some(report) = self.collector.reports.last_mut() {
+            if self.drawn.get(case).copied().unwrap_or(true) || self.kept_rows + report.series.len() <= budget {
+                self.kept_rows += report.series.len();
+            } else {
+                report.series = Vec::new();
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Runs an experiment and writes all its outputs.
