@@ -367,6 +367,9 @@ fn long_experiment(dir: &Path, runs: usize) -> PathBuf {
 #[test]
 fn fault_injection() {
     let root = scratch("fault");
+    // Long enough (several seconds) that a signal always arrives mid-run.
+    fs::write(root.join("signal.toml"), "name = \"signal\"\nruns = 20000\n[base.estimator]\nname = \"paper-eq24\"\n")
+        .unwrap();
     long_experiment(&root, 20);
     let mut failures = Vec::new();
     let mut n = 0;
@@ -440,7 +443,7 @@ fn fault_injection() {
     for (sig, code) in [("INT", 130), ("TERM", 143)] {
         let out = root.join(format!("sig{sig}"));
         let mut child = Command::new(bin())
-            .args(["-q", "run", "long.toml", "--out", out.to_str().unwrap()])
+            .args(["-q", "run", "signal.toml", "--out", out.to_str().unwrap()])
             .current_dir(&root)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
