@@ -10,7 +10,7 @@ use vsloss_experiments::config;
 use vsloss_experiments::engine::{self, RunOptions};
 use vsloss_experiments::error::ExperimentError;
 use vsloss_experiments::pipeline::{self, Destinations, PipelineOptions};
-use vsloss_experiments::reproduce;
+use vsloss_experiments::{replay, reproduce};
 
 #[derive(Parser)]
 #[command(name = "vsloss", version, about = "Visual servoing under visual signal loss: a research workbench")]
@@ -75,6 +75,34 @@ enum Command {
     },
     /// List the estimators and the shipped experiments.
     List,
+    /// Replay recorded logs through estimators, in open loop (see `vsloss_experiments::log`).
+    Replay {
+        /// A log (CSV) with --estimator, or a comparison file (TOML) listing logs and estimators.
+        input: PathBuf,
+        /// The estimator to replay a single log with.
+        #[arg(long)]
+        estimator: Option<String>,
+        /// An estimator parameter, `key=value` (value in TOML syntax), repeatable.
+        #[arg(long = "param", value_name = "k=v")]
+        params: Vec<String>,
+        /// Output directory (default: results/<name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Write a simulated run of an experiment's case in the log format.
+    ExportLog {
+        /// The experiment (TOML).
+        file: PathBuf,
+        /// The case (default: the first).
+        #[arg(long)]
+        case: Option<String>,
+        /// Run index (selects the noise realisation).
+        #[arg(long, default_value_t = 0)]
+        run: u64,
+        /// The log file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), ExperimentError> {
@@ -146,6 +174,16 @@ fn run(cli: Cli) -> Result<(), ExperimentError> {
                     Err(err) => println!("  {:<32} invalid: {err}", f.display()),
                 }
             }
+        }
+        Command::Replay { input, estimator, params, out } => {
+            for line in replay::command(&input, estimator.as_deref(), &params, out.as_deref(), &registry)? {
+                println!("{line}");
+            }
+        }
+        Command::ExportLog { file, case, run, out } => {
+            let exp = config::load(&file, &registry)?;
+            replay::export_case(&exp, case.as_deref(), run, &registry, &out)?;
+            println!("wrote {}", out.display());
         }
     }
     Ok(())
