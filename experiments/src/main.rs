@@ -85,7 +85,7 @@ enum Command {
         /// An estimator parameter, `key=value` (value in TOML syntax), repeatable.
         #[arg(long = "param", value_name = "k=v")]
         params: Vec<String>,
-        /// Output directory (default: results/<name>).
+        /// Output directory (default: `results/<name>`).
         #[arg(long)]
         out: Option<PathBuf>,
     },

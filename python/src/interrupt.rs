@@ -1,0 +1,127 @@
+//! Ending a long run early: Ctrl-C, or an exception raised by a Python estimator.
+//!
+//! The Rust driver has no cancellation hook, so a run is ended from inside the estimators:
+//! every estimator built here is wrapped in [`Interruptible`], which checks a process-wide
+//! flag before each `update` and, when it is set, unwinds with the [`Aborted`] payload.
+//! [`run_detached`] runs the work on its own thread with the GIL released, polls Python's
+//! signal handlers from the calling thread, sets the flag on `KeyboardInterrupt`, and turns
+//! the unwinding back into the Python exception. Outputs are written atomically by the
+//! pipeline (temporary files are removed on unwinding), so an interrupted run leaves no
+//! file behind. One interruptible run at a time: a process-wide lock serialises them.
+
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Mutex, Once};
+use std::time::Duration;
+
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError};
+use pyo3::prelude::*;
+use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorStats, Observation};
+
+static ABORT: AtomicBool = AtomicBool::new(false);
+static FAILURE: Mutex<Option<PyErr>> = Mutex::new(None);
+static ONE_RUN: Mutex<()> = Mutex::new(());
+static QUIET_HOOK: Once = Once::new();
+
+/// The unwinding payload of an ended run.
+pub struct Aborted;
+
+/// Ends the current run with `err` re-raised to the caller (the first error wins).
+pub fn fail(err: PyErr) -> ! {
+    if let Ok(mut slot) = FAILURE.lock() {
+        slot.get_or_insert(err);
+    }
+    ABORT.store(true, Ordering::SeqCst);
+    std::panic::panic_any(Aborted)
+}
+
+fn check() {
+    if ABORT.load(Ordering::SeqCst) {
+        std::panic::panic_any(Aborted)
+    }
+}
+
+/// An estimator that stops its run when the run is ended.
+pub struct Interruptible(pub Box<dyn DepthEstimator>);
+
+impl DepthEstimator for Interruptible {
+    fn name(&self) -> &str {
+        self.0.name()
+    }
+    fn update(&mut self, observation: &Observation<'_>, out: &mut [DepthEstimate]) {
+        check();
+        self.0.update(observation, out);
+    }
+    fn refined_focal(&self) -> Option<f64> {
+        self.0.refined_focal()
+    }
+    fn stats(&self) -> EstimatorStats {
+        self.0.stats()
+    }
+}
+
+/// Runs `work` on its own thread with the GIL released; Ctrl-C ends it with
+/// `KeyboardInterrupt`, an estimator's exception ends it with that exception.
+pub fn run_detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+    QUIET_HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !(info.payload().is::<Aborted>() || ABORT.load(Ordering::SeqCst)) {
+                previous(info);
+            }
+        }));
+    });
+    let _one = loop {
+        match ONE_RUN.try_lock() {
+            Ok(guard) => break guard,
+            Err(std::sync::TryLockError::Poisoned(e)) => break e.into_inner(),
+            Err(std::sync::TryLockError::WouldBlock) => py.detach(|| std::thread::sleep(Duration::from_millis(5))),
+        }
+    };
+    ABORT.store(false, Ordering::SeqCst);
+    if let Ok(mut slot) = FAILURE.lock() {
+        *slot = None;
+    }
+    let mut interrupted: Option<PyErr> = None;
+    let joined = std::thread::scope(|scope| {
+        let handle = scope.spawn(move || std::panic::catch_unwind(AssertUnwindSafe(work)));
+        loop {
+            let done = py.detach(|| {
+                for _ in 0..10 {
+                    if handle.is_finished() {
+                        return true;
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                handle.is_finished()
+            });
+            if done {
+                break;
+            }
+            if interrupted.is_none() {
+                if let Err(e) = py.check_signals() {
+                    ABORT.store(true, Ordering::SeqCst);
+                    interrupted = Some(e);
+                }
+            }
+        }
+        py.detach(|| handle.join())
+    });
+    let failure = FAILURE.lock().ok().and_then(|mut s| s.take());
+    let aborted = ABORT.swap(false, Ordering::SeqCst);
+    match joined {
+        Ok(Ok(value)) if !aborted => Ok(value),
+        _ if failure.is_some() => Err(failure.unwrap_or_else(|| PyRuntimeError::new_err("run ended"))),
+        _ if interrupted.is_some() => Err(interrupted.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted"))),
+        Ok(Ok(value)) => Ok(value),
+        _ if aborted => Err(PyKeyboardInterrupt::new_err("interrupted")),
+        Ok(Err(panic)) | Err(panic) => {
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(PyRuntimeError::new_err(format!("internal error in vsloss: {msg}")))
+        }
+    }
+}

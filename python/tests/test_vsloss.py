@@ -1,0 +1,362 @@
+"""Tests of the vsloss Python package: simulate, run_experiment, Python estimators, replay,
+located errors. ``VSLOSS_BIN`` names the ``vsloss`` program the CLI comparisons use
+(default: the release build of this repository)."""
+
+import csv
+import importlib.util
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import vsloss
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+BIN = os.environ.get("VSLOSS_BIN", str(ROOT / "target" / "release" / "vsloss"))
+
+needs_cli = pytest.mark.skipif(
+    not os.path.exists(BIN) and not os.environ.get("CI"),
+    reason="the vsloss program is not built (cargo build --release -p vsloss-experiments)",
+)
+
+CANONICAL = """
+name = "canonical"
+seed = 3
+runs = 1
+[base.estimator]
+name = "exact-ls"
+n_pc = 10
+[[case]]
+name = "noise-free"
+"""
+
+SMALL = """
+name = "small"
+seed = 11
+runs = 12
+rmse_window = [1.0, 4.0]
+[base.scenario]
+duration = 4.0
+[base.sensors]
+pixel_sigma = 1.0
+odometry_sigma = 0.05
+[base.estimator]
+name = "paper-eq24"
+n_pc = 10
+[[case]]
+name = "a"
+losses = { start = 1.0, duration = 0.5 }
+[[case]]
+name = "b"
+estimator = { name = "exact-ls", n_pc = 5 }
+"""
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def assert_table_equals_csv(table, path, tol):
+    header, rows = read_csv(path)
+    assert list(k for k in table if k != "outcome") == header
+    for j, name in enumerate(header):
+        col = table[name]
+        for i, r in enumerate(rows):
+            v = r[j]
+            if col.dtype == float:
+                if v == "":
+                    assert np.isnan(col[i]), (name, i)
+                else:
+                    assert abs(col[i] - float(v)) <= tol, (name, i, col[i], v)
+            elif col.dtype == bool:
+                assert col[i] == (v == "true"), (name, i)
+            else:
+                assert col[i] == v, (name, i)
+
+
+def run_cli(args, cwd):
+    return subprocess.run([BIN, *args], cwd=cwd, capture_output=True, text=True)
+
+
+def test_estimators_lists_names_and_parameter_defaults():
+    est = {e["name"]: e for e in vsloss.estimators()}
+    assert {"paper-eq24", "exact-ls", "kalman"} <= set(est)
+    assert est["exact-ls"]["params"]["n_pc"] == 10
+    assert est["paper-eq24"]["python"] is False
+
+
+@needs_cli
+def test_simulate_reproduces_the_rust_records_of_the_noise_free_canonical_case(tmp_path):
+    (tmp_path / "c.toml").write_text(CANONICAL)
+    p = run_cli(["-q", "run", "c.toml", "--out", "out"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    rec = vsloss.simulate(estimator={"name": "exact-ls", "n_pc": 10}, seed=3)
+    assert rec["outcome"]["status"]["status"] == "completed"
+    assert len(rec["time"]) == 401 * 4
+    assert_table_equals_csv(rec, tmp_path / "out" / "noise-free_records.csv", 1e-12)
+    # Noise-free: exact-ls recovers the true depth once its window is full.
+    valid = rec["estimate_status"] == "valid"
+    assert valid.sum() > 1500
+    assert np.max(np.abs(rec["estimate"][valid] - rec["true_depth"][valid])) < 1e-9
+
+
+@needs_cli
+def test_run_experiment_equals_the_cli_csv_output(tmp_path):
+    (tmp_path / "s.toml").write_text(SMALL)
+    p = run_cli(["-q", "--threads", "2", "run", "s.toml", "--out", "cli"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    r = vsloss.run_experiment(str(tmp_path / "s.toml"), out=tmp_path / "py", threads=1, progress=False)
+    for name in ["small_summary.csv", "small_samples.csv"]:
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+    # The returned arrays are the CSV's values.
+    header, rows = read_csv(tmp_path / "cli" / "small_summary.csv")
+    assert list(r["summary"]) == header
+    rmse = header.index("rmse_m")
+    assert np.allclose(r["summary"]["rmse_m"], [float(x[rmse]) for x in rows], rtol=0, atol=0)
+    assert set(r["samples"]) == {"a", "b"}
+    # Without `out`, nothing is written and the same numbers come back.
+    r2 = vsloss.run_experiment(SMALL, progress=False)
+    assert np.array_equal(r2["summary"]["rmse_m"], r["summary"]["rmse_m"])
+    assert np.array_equal(r2["samples"]["b"]["error_rms"], r["samples"]["b"]["error_rms"], equal_nan=True)
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("compare_custom", ROOT / "python" / "examples" / "compare_custom.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+example = load_example()
+PyExactLs = example.MedianExactLs
+
+
+def test_a_python_estimator_runs_in_the_closed_loop_and_recovers_the_depth():
+    rec = vsloss.simulate(estimator=PyExactLs(n_pc=10, m=1))
+    rust = vsloss.simulate(estimator={"name": "exact-ls", "n_pc": 10})
+    valid = rec["estimate_status"] == "valid"
+    assert valid.sum() > 1500
+    # Noise-free, the numpy exact-ls recovers the true depth, as the Rust one does.
+    assert np.max(np.abs(rec["estimate"][valid] - rec["true_depth"][valid])) < 1e-9
+    both = valid & (rust["estimate_status"] == "valid")
+    assert np.max(np.abs(rec["estimate"][both] - rust["estimate"][both])) < 1e-9
+
+
+def test_the_example_prints_both_rmse_values(capsys):
+    rmse = example.main(runs=2, plot=False)
+    assert set(rmse) == {"paper-eq24", "median-exact-ls"}
+    assert all(np.isfinite(v) and v > 0 for v in rmse.values())
+    out = capsys.readouterr().out
+    assert "paper-eq24: RMSE" in out and "median-exact-ls: RMSE" in out
+
+
+class ReplayOf:
+    """Returns, sample by sample, the estimates of a recorded Rust run."""
+
+    def __init__(self, records):
+        self.rec = records
+        self.n = int(records["point"].max()) + 1
+        self.name = "replay-of-rust"
+
+    def update(self, obs):
+        k = obs["sample"]
+        out = []
+        for i in range(self.n):
+            j = k * self.n + i
+            s = self.rec["estimate_status"][j]
+            if s == "valid":
+                v = self.rec["estimate_variance"][j]
+                out.append((self.rec["estimate"][j], None if np.isnan(v) else v))
+            else:
+                out.append(str(s))
+        return out
+
+
+def test_a_python_estimator_equal_to_exact_ls_reproduces_exact_ls_records():
+    sensors = {"pixel_sigma": 1.0, "odometry_sigma": 0.05}
+    rust = vsloss.simulate(estimator={"name": "exact-ls", "n_pc": 10}, sensors=sensors, seed=5)
+    py = vsloss.simulate(estimator=ReplayOf(rust), sensors=sensors, seed=5)
+    for name in rust:
+        if name == "outcome":
+            continue
+        if rust[name].dtype == float:
+            assert np.array_equal(rust[name], py[name], equal_nan=True), name
+        else:
+            assert np.array_equal(rust[name], py[name]), name
+    assert rust["outcome"]["valid_estimates"] == py["outcome"]["valid_estimates"]
+
+
+class Bad:
+    def __init__(self, mode):
+        self.mode = mode
+
+    def update(self, obs):
+        n = len(obs["features"])
+        k = obs["sample"]
+        if self.mode == "raise" and k == 7:
+            raise ValueError("boom")
+        if k % 4 == 0:
+            return [1.0] * (n + 1)  # wrong length: all invalid
+        if k % 4 == 1:
+            return [float("nan")] + [2.0] * (n - 1)
+        if k % 4 == 2:
+            return [-1.0] + [2.0] * (n - 1)
+        return [object()] + [2.0] * (n - 1)
+
+
+def test_bad_returns_of_a_python_estimator_are_counted_invalid_and_never_reach_l():
+    rec = vsloss.simulate(estimator=Bad("returns"), scenario={"depth_in_l": "estimated", "duration": 2.0})
+    n_samples = 41
+    # Per 4 samples: 4 (wrong length) + 1 + 1 + 1 invalid.
+    k = rec["sample"].astype(int)
+    expected = sum(4 if s % 4 == 0 else 1 for s in range(n_samples))
+    assert rec["outcome"]["invalid_estimates"] == expected
+    status = rec["estimate_status"]
+    assert (status[k % 4 == 0] == "invalid").all()
+    assert np.isfinite(rec["depth_in_l"][~np.isnan(rec["depth_in_l"])]).all()
+    assert (rec["depth_in_l"][~np.isnan(rec["depth_in_l"])] > 0).all()
+
+
+def test_an_exception_in_update_ends_the_run_with_the_sample_index():
+    with pytest.raises(RuntimeError, match="raised at sample 7") as info:
+        vsloss.simulate(estimator=Bad("raise"))
+    assert isinstance(info.value.__cause__, ValueError)
+
+
+def test_configuration_errors_carry_locations(tmp_path):
+    bad = SMALL.replace("pixel_sigma = 1.0", "pixel_sigma = -1.0")
+    with pytest.raises(vsloss.ConfigError, match=r"<text>:9:15: `base.sensors.pixel_sigma`"):
+        vsloss.run_experiment(bad, progress=False)
+    f = tmp_path / "bad.toml"
+    f.write_text(bad)
+    with pytest.raises(vsloss.ConfigError, match=r"bad.toml:9:15: "):
+        vsloss.run_experiment(str(f), out=tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(vsloss.ConfigError, match=r"simulate: `sensors.pixel_sigma`"):
+        vsloss.simulate(sensors={"pixel_sigma": -1.0})
+    log = tmp_path / "bad.csv"
+    log.write_text("# focal = 800\ntime,point,u,v,x,y,z,qw,qx,qy,qz\n0,0,1,2,0,0,0,2,0,0,0\n")
+    with pytest.raises(vsloss.ConfigError, match=r"bad.csv:3:15: `qw`: the quaternion"):
+        vsloss.replay(str(log), "exact-ls")
+
+
+def test_a_registered_python_estimator_appears_beside_the_built_in_ones(tmp_path):
+    vsloss.register_estimator("py-median", lambda params, ctx: PyExactLs(m=params.get("m", 5)))
+    assert any(e["name"] == "py-median" and e["python"] for e in vsloss.estimators())
+    text = SMALL + '[[case]]\nname = "c"\nestimator = { name = "py-median", m = 3 }\n'
+    r1 = vsloss.run_experiment(text, threads=1, progress=False)
+    r2 = vsloss.run_experiment(text, threads=2, progress=False)
+    assert list(r1["summary"]["case"]) == ["a", "b", "c"]
+    assert np.isfinite(r1["summary"]["rmse_m"][2])
+    for case in "abc":
+        assert np.array_equal(r1["samples"][case]["error_rms"], r2["samples"][case]["error_rms"], equal_nan=True)
+
+
+def test_replaying_an_exported_noise_free_log_gives_the_closed_loop_estimates(tmp_path):
+    est = {"name": "exact-ls", "n_pc": 10}
+    rec = vsloss.simulate(estimator=est)
+    path = tmp_path / "run.csv"
+    vsloss.export_log(path, estimator=est)
+    r = vsloss.replay(str(path), est)
+    e = r["estimates"]
+    assert np.array_equal(e["estimate_status"], rec["estimate_status"])
+    v = e["estimate_status"] == "valid"
+    assert np.max(np.abs(e["estimate"][v] - rec["estimate"][v])) <= 1e-12
+    assert r["summary"]["rmse_m"] < 1e-9
+    # The same log as arrays.
+    header, rows = read_csv_text(path.read_text())
+    arrays = {h: np.array([row[j] for row in rows]) for j, h in enumerate(header)}
+    for h in header:
+        if h != "point":
+            arrays[h] = np.array([float(x) if x else np.nan for x in arrays[h]])
+    arrays["metadata"] = {"focal": 800.0, "sampling_period": 0.05}
+    r2 = vsloss.replay(arrays, est)
+    assert np.array_equal(r2["estimates"]["estimate"], e["estimate"], equal_nan=True)
+
+
+def read_csv_text(text):
+    rows = [r for r in csv.reader(line for line in text.splitlines() if not line.startswith("#"))]
+    return rows[0], rows[1:]
+
+
+def test_replay_with_a_python_estimator():
+    log = vsloss.export_log(estimator="exact-ls", sensors={"pixel_sigma": 0.5})
+    path = pathlib.Path(os.environ.get("TMPDIR", "/tmp")) / f"vsloss-py-{os.getpid()}.csv"
+    path.write_text(log)
+    try:
+        median = vsloss.replay(str(path), PyExactLs(n_pc=10, m=5))["summary"]
+        plain = vsloss.replay(str(path), PyExactLs(n_pc=10, m=1))["summary"]
+    finally:
+        path.unlink()
+    assert median["estimator"] == "median-exact-ls"
+    assert median["valid"] == plain["valid"] > 1000
+    # The median of five tames the late, poorly excited estimates of the 0.5 px run.
+    assert median["rmse_m"] < 0.2 * plain["rmse_m"]
+
+
+INTERRUPTED = r"""
+import sys, time, vsloss
+big = '''
+name = "big"
+runs = 100000
+[base.estimator]
+name = "exact-ls"
+[[case]]
+name = "a"
+'''
+print("started", flush=True)
+t = time.time()
+try:
+    vsloss.run_experiment(big, out=sys.argv[1], threads=2, progress=False)
+    print("finished")
+except KeyboardInterrupt:
+    print(f"interrupted after {time.time() - t:.1f} s")
+"""
+
+
+def test_ctrl_c_interrupts_a_long_run_and_leaves_no_file(tmp_path):
+    import signal
+    import time
+
+    script = tmp_path / "long.py"
+    script.write_text(INTERRUPTED)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, str(script), str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "started"
+    time.sleep(1.5)
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert stdout.startswith("interrupted after"), (stdout, stderr)
+    assert stderr == ""
+    left = list(out.rglob("*")) if out.exists() else []
+    assert left == [], left
+
+
+def readme_block(section, lang):
+    text = (ROOT / "README.md").read_text()
+    body = text.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return body.split(f"```{lang}\n", 1)[1].split("```", 1)[0] if f"```{lang}\n" in body else None
+
+
+def test_the_readme_python_example_runs(capsys):
+    code = readme_block("Using vsloss from Python", "python")
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "hold-prior RMSE" in out and "'hold-prior':" in out
+
+
+@needs_cli
+def test_the_readme_replay_example_runs(tmp_path):
+    (tmp_path / "experiments").symlink_to(ROOT / "experiments")
+    for line in readme_block("Evaluating estimators on your own data", "sh").strip().splitlines():
+        cmd = line.replace("vsloss ", f"{BIN} -q ", 1) if line.startswith("vsloss ") else line
+        p = subprocess.run(cmd, shell=True, cwd=tmp_path, capture_output=True, text=True)
+        assert p.returncode == 0, (line, p.stderr)
+    md = (tmp_path / "replay-mine" / "mine_summary.md").read_text()
+    assert "| paper-eq24 | 3 |" in md and "| exact-ls | 3 |" in md
+    assert (tmp_path / "replay-one" / "replay-run0_summary.csv").exists()
