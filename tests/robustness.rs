@@ -409,7 +409,7 @@ impl DepthEstimator for Broken {
     }
 }
 
-#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[derive(Debug, Clone, Default, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 struct BrokenParams {}
 

@@ -9,12 +9,15 @@
 //! without reading the parameters again.
 //!
 //! Registering is one call, `registry.register::<MyParams>()` or
-//! [`Registration::of::<MyParams>()`](Registration::of); no per-estimator shim.
+//! [`Registration::of::<MyParams>()`](Registration::of); no per-estimator shim. An
+//! estimator defined at run time (a Python class) registers a closure instead
+//! ([`Registration::custom`]).
 
 use std::fmt::Debug;
 use std::sync::Arc;
 
 use serde::de::DeserializeOwned;
+use serde::Serialize;
 use vsloss_core::{DepthEstimator, EstimatorContext};
 
 use crate::EstimatorError;
@@ -23,7 +26,8 @@ use crate::EstimatorError;
 ///
 /// `validate` holds the range checks; [`check`](EstimatorParams::check) runs them once and
 /// wraps the result in [`Checked`], which is what [`build`](EstimatorParams::build) takes.
-pub trait EstimatorParams: DeserializeOwned + Clone + Debug + Send + Sync + 'static {
+/// `Default` serialized is the parameter schema reported to users ([`Registration::defaults`]).
+pub trait EstimatorParams: DeserializeOwned + Serialize + Default + Clone + Debug + Send + Sync + 'static {
     /// The registered name, e.g. `paper-eq24`.
     const NAME: &'static str;
     /// One line for `vsloss list`.
@@ -102,16 +106,18 @@ impl<P: EstimatorParams> BuildEstimator for Checked<P> {
 /// A checked estimator specification, shared by every run of a case.
 pub type CheckedSpec = Arc<dyn BuildEstimator>;
 
-type ParseFn = fn(&mut dyn erased_serde::Deserializer<'_>) -> Result<CheckedSpec, EstimatorError>;
+type ParseFn =
+    Arc<dyn Fn(&mut dyn erased_serde::Deserializer<'_>) -> Result<CheckedSpec, EstimatorError> + Send + Sync>;
 
 /// One registered estimator.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 pub struct Registration {
     /// Name used in experiment files.
     pub name: &'static str,
     /// One-line description for `vsloss list`.
     pub summary: &'static str,
     parse: ParseFn,
+    defaults: Option<fn() -> Box<dyn erased_serde::Serialize>>,
 }
 
 impl Debug for Registration {
@@ -123,7 +129,29 @@ impl Debug for Registration {
 impl Registration {
     /// The registration of the estimator whose parameters are `P`.
     pub fn of<P: EstimatorParams>() -> Self {
-        Registration { name: P::NAME, summary: P::SUMMARY, parse: parse_checked::<P> }
+        Registration {
+            name: P::NAME,
+            summary: P::SUMMARY,
+            parse: Arc::new(parse_checked::<P>),
+            defaults: Some(boxed_default::<P>),
+        }
+    }
+
+    /// An estimator defined at run time (e.g. in Python): its parameters are read as `V`
+    /// (e.g. `serde_json::Value`) and `check` turns them into a checked spec. It has no
+    /// typed defaults.
+    pub fn custom<V, F>(name: &'static str, summary: &'static str, check: F) -> Self
+    where
+        V: DeserializeOwned,
+        F: Fn(V) -> Result<CheckedSpec, EstimatorError> + Send + Sync + 'static,
+    {
+        Registration { name, summary, parse: Arc::new(move |d| check(read::<V>(name, d)?)), defaults: None }
+    }
+
+    /// The default parameters, serializable with any serde serializer (`None` for a
+    /// [`custom`](Registration::custom) registration).
+    pub fn defaults(&self) -> Option<Box<dyn erased_serde::Serialize>> {
+        self.defaults.map(|f| f())
     }
 
     /// Reads and checks this estimator's parameters from any deserializer.
@@ -133,21 +161,32 @@ impl Registration {
     }
 }
 
-/// Reads `P`, keeping the path of the field a type error is about, then checks it.
+fn boxed_default<P: EstimatorParams>() -> Box<dyn erased_serde::Serialize> {
+    Box::new(P::default())
+}
+
+/// Reads `P` and checks it.
 fn parse_checked<P: EstimatorParams>(
     d: &mut dyn erased_serde::Deserializer<'_>,
 ) -> Result<CheckedSpec, EstimatorError> {
-    let params: P = serde_path_to_error::deserialize(d).map_err(|e| {
+    Ok(Arc::new(read::<P>(P::NAME, d)?.check()?))
+}
+
+/// Reads `V`, keeping the path of the field a type error is about.
+fn read<V: DeserializeOwned>(name: &str, d: &mut dyn erased_serde::Deserializer<'_>) -> Result<V, EstimatorError> {
+    serde_path_to_error::deserialize(d).map_err(|e| {
         let reason = e.inner().to_string();
         let mut key: Vec<String> =
             e.path().iter().filter(|s| !matches!(s, serde_path_to_error::Segment::Unknown)).map(segment).collect();
-        // An unknown key fails before it enters the path: name it from the message.
+        // Some deserializers fail on an unknown key before it enters the path: name it
+        // from the message.
         if let Some(field) = reason.strip_prefix("unknown field `").and_then(|r| r.split('`').next()) {
-            key.push(field.to_string());
+            if key.last().map(String::as_str) != Some(field) {
+                key.push(field.to_string());
+            }
         }
-        EstimatorError::Config { estimator: P::NAME.to_string(), key: join(&key), reason }
-    })?;
-    Ok(Arc::new(params.check()?))
+        EstimatorError::Config { estimator: name.to_string(), key: join(&key), reason }
+    })
 }
 
 fn segment(s: &serde_path_to_error::Segment) -> String {
@@ -317,6 +356,43 @@ mod tests {
         assert_eq!(key("active-sfm", serde_json::json!({ "h": [1.0, "x"] })), "h[1]");
         assert_eq!(key("exact-ls", serde_json::json!({ "npc": 3 })), "npc");
         assert_eq!(key("exact-ls", serde_json::json!({ "n_pc": 0 })), "n_pc");
+    }
+
+    /// The defaults are the typed `Default`, serialized; a custom registration has none.
+    #[test]
+    fn defaults_serialize_the_typed_default() {
+        let reg = Registry::builtin();
+        let value = |name: &str| serde_json::to_value(&*reg.get(name).unwrap().defaults().unwrap()).unwrap();
+        assert_eq!(value("exact-ls")["n_pc"], 10);
+        assert_eq!(value("paper-eq24"), serde_json::to_value(crate::paper_eq24::PaperEq24Config::default()).unwrap());
+        for r in reg.entries() {
+            assert!(value(r.name).is_object(), "{}", r.name);
+        }
+    }
+
+    /// A custom registration reads its own parameter type and may carry captured state.
+    #[test]
+    fn a_custom_registration_checks_through_its_closure() {
+        let inner = Registry::builtin();
+        let mut reg = Registry::default();
+        reg.add(Registration::custom(
+            "window-of",
+            "exact-ls with n_pc from `w`",
+            move |w: std::collections::BTreeMap<String, usize>| {
+                let n_pc = *w.get("w").ok_or_else(|| EstimatorError::invalid("window-of", "w", "is required"))?;
+                inner.check("exact-ls", window_params(n_pc))
+            },
+        ));
+        let spec = reg.check("window-of", serde_json::json!({ "w": 4 })).unwrap();
+        assert_eq!((spec.name(), spec.window_size()), ("exact-ls", Some(4)));
+        assert!(reg.get("window-of").unwrap().defaults().is_none());
+        match reg.check("window-of", serde_json::json!({ "w": "x" })) {
+            Err(EstimatorError::Config { estimator, key, .. }) => {
+                assert_eq!((estimator.as_str(), key.as_str()), ("window-of", "w"))
+            }
+            other => panic!("expected a located type error, got {other:?}"),
+        }
+        assert!(matches!(reg.check("window-of", serde_json::json!({})), Err(EstimatorError::InvalidParameter { .. })));
     }
 
     #[test]
