@@ -1,8 +1,9 @@
 //! Ending a long run early: Ctrl-C, or an exception raised by a Python estimator.
 //!
 //! The Rust driver has no cancellation hook, so a run is ended from inside the estimators:
-//! every estimator built here is wrapped in [`Interruptible`], which checks a process-wide
-//! flag before each `update` and, when it is set, unwinds with the [`Aborted`] payload.
+//! every checked spec the binding runs is wrapped by [`interruptible`], whose estimators
+//! ([`Interruptible`]) check a process-wide flag before each `update` and, when it is set,
+//! unwind with the [`Aborted`] payload.
 //! [`run_detached`] runs the work on its own thread with the GIL released, polls Python's
 //! signal handlers from the calling thread, sets the flag on `KeyboardInterrupt`, and turns
 //! the unwinding back into the Python exception. Outputs are written atomically by the
@@ -11,12 +12,13 @@
 
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Mutex, Once};
+use std::sync::{Arc, Mutex, Once};
 use std::time::Duration;
 
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError};
 use pyo3::prelude::*;
-use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorStats, Observation};
+use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, Observation};
+use vsloss_estimators::{BuildEstimator, CheckedSpec, EstimatorError};
 
 static ABORT: AtomicBool = AtomicBool::new(false);
 static FAILURE: Mutex<Option<PyErr>> = Mutex::new(None);
@@ -42,7 +44,7 @@ fn check() {
 }
 
 /// An estimator that stops its run when the run is ended.
-pub struct Interruptible(pub Box<dyn DepthEstimator>);
+struct Interruptible(Box<dyn DepthEstimator>);
 
 impl DepthEstimator for Interruptible {
     fn name(&self) -> &str {
@@ -58,6 +60,27 @@ impl DepthEstimator for Interruptible {
     fn stats(&self) -> EstimatorStats {
         self.0.stats()
     }
+}
+
+/// A checked spec whose estimators are [`Interruptible`].
+#[derive(Debug)]
+struct InterruptibleSpec(CheckedSpec);
+
+impl BuildEstimator for InterruptibleSpec {
+    fn name(&self) -> &'static str {
+        self.0.name()
+    }
+    fn build(&self, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+        Ok(Box::new(Interruptible(self.0.build(ctx)?)))
+    }
+    fn window_size(&self) -> Option<usize> {
+        self.0.window_size()
+    }
+}
+
+/// `spec`, building estimators that stop when the run is ended.
+pub fn interruptible(spec: CheckedSpec) -> CheckedSpec {
+    Arc::new(InterruptibleSpec(spec))
 }
 
 /// Runs `work` on its own thread with the GIL released; Ctrl-C ends it with

@@ -2,8 +2,10 @@
 //!
 //! The Python half (`python/vsloss/__init__.py`) turns the tidy CSV text returned here into
 //! dicts of numpy arrays, so the arrays carry exactly the columns and values of the files
-//! the command-line program writes. Configuration dicts are converted to TOML and go
-//! through the experiment-file parser: the same checks and error messages as the CLI.
+//! the command-line program writes. The configuration dict of `simulate` is written as an
+//! experiment file and goes through its parser: the same checks and error messages as the
+//! CLI. Estimator parameter dicts of `replay` go to the registry as JSON values
+//! (`Registry::check` is format-neutral).
 
 use std::path::{Path, PathBuf};
 
@@ -12,8 +14,8 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use vsloss_core::record::{write_csv, RunRecorder};
-use vsloss_core::{DepthEstimator, Observer, RunSpec};
-use vsloss_estimators::Registry;
+use vsloss_core::ObserverMode;
+use vsloss_estimators::{EstimatorError, Registry};
 use vsloss_experiments::config::{self, Experiment};
 use vsloss_experiments::engine::{self, RunOptions};
 use vsloss_experiments::error::ExperimentError;
@@ -25,9 +27,9 @@ mod convert;
 mod interrupt;
 mod pyestimator;
 
-use convert::{dict_to_table, toml_to_py};
-use interrupt::run_detached;
-use pyestimator::{registry, registry_with_object, PyEstimator, OBJECT_NAME};
+use convert::{dict_to_json, json_to_py};
+use interrupt::{interruptible, run_detached};
+use pyestimator::{object_spec, registry, registry_with_object, OBJECT_NAME};
 
 create_exception!(_vsloss, ConfigError, PyValueError, "A configuration or log error, located as file:line:column.");
 
@@ -39,36 +41,9 @@ fn to_py_err(e: ExperimentError) -> PyErr {
     }
 }
 
-/// The one place that runs a closed-loop simulation.
-fn run_simulation(
-    spec: &RunSpec,
-    estimator: &mut dyn DepthEstimator,
-    observer: &mut dyn Observer,
-) -> Result<vsloss_core::RunOutcome, vsloss_core::CoreError> {
-    vsloss_core::simulate(spec, estimator, observer)
-}
-
-/// The default parameters of an estimator, as its config struct serializes them.
-fn parameter_defaults(name: &str) -> Option<toml::Table> {
-    use vsloss_estimators::*;
-    fn table<T: serde::Serialize>(t: T) -> Option<toml::Table> {
-        toml::Table::try_from(t).ok()
-    }
-    match name {
-        paper_eq24::NAME => table(paper_eq24::PaperEq24Config::default()),
-        exact_ls::NAME => table(exact_ls::ExactLsConfig::default()),
-        focal_refinement::NAME => table(focal_refinement::FocalRefinementConfig::default()),
-        argmin_ls::NAME => table(argmin_ls::ArgminLsConfig::default()),
-        robust_huber::NAME => table(robust_huber::RobustHuberConfig::default()),
-        kalman::NAME => table(kalman::KalmanConfig::default()),
-        corke_flow::NAME => table(corke_flow::CorkeFlowConfig::default()),
-        active_sfm::NAME => table(active_sfm::ActiveSfmConfig::default()),
-        _ => None,
-    }
-}
-
-/// The registered estimators: name, summary, default parameters, and whether it is
-/// written in Python.
+/// The registered estimators: name, summary, default parameters (the typed defaults of a
+/// built-in estimator, serialized; empty for a Python one), and whether it is written in
+/// Python.
 #[pyfunction]
 fn estimators(py: Python<'_>) -> PyResult<Py<PyList>> {
     let out = PyList::empty(py);
@@ -77,11 +52,11 @@ fn estimators(py: Python<'_>) -> PyResult<Py<PyList>> {
         let d = PyDict::new(py);
         d.set_item("name", r.name)?;
         d.set_item("summary", r.summary)?;
-        let params = PyDict::new(py);
-        for (k, v) in parameter_defaults(r.name).unwrap_or_default() {
-            params.set_item(k, toml_to_py(py, &v)?)?;
-        }
-        d.set_item("params", params)?;
+        let params = match r.defaults() {
+            Some(defaults) => serde_json::to_value(&*defaults).map_err(|e| PyRuntimeError::new_err(e.to_string()))?,
+            None => serde_json::Value::Object(serde_json::Map::new()),
+        };
+        d.set_item("params", json_to_py(py, &params)?)?;
         d.set_item("python", python.contains(&r.name))?;
         out.append(d)?;
     }
@@ -98,15 +73,24 @@ fn register_estimator(name: &str, factory: Py<PyAny>) -> PyResult<()> {
 /// An experiment from a path, or from TOML text when `source` is not a file.
 fn load_experiment(source: &str, reg: &Registry) -> Result<Experiment, ExperimentError> {
     let path = Path::new(source);
-    if !source.contains('\n') && path.exists() {
-        Ok(config::load(path, reg)?)
+    let mut exp = if !source.contains('\n') && path.exists() {
+        config::load(path, reg)?
     } else if source.contains('\n') || source.contains('=') {
-        Ok(config::parse(Path::new("<text>"), source, reg)?)
+        config::parse(Path::new("<text>"), source, reg)?
     } else {
-        Err(ExperimentError::Io {
+        return Err(ExperimentError::Io {
             path: path.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such experiment file"),
-        })
+        });
+    };
+    make_interruptible(&mut exp);
+    Ok(exp)
+}
+
+/// Every case's estimators stop when the run is ended (Ctrl-C, a Python exception).
+fn make_interruptible(exp: &mut Experiment) {
+    for case in &mut exp.cases {
+        case.estimator.checked = interruptible(case.estimator.checked.clone());
     }
 }
 
@@ -138,21 +122,16 @@ fn run_experiment(
         None => None,
     };
     let exp_ref = &exp;
-    let reg_ref = &reg;
     let work = move || -> Result<Finished, ExperimentError> {
         match out {
             Some(dir) => {
                 let dest = Destinations { figures_dir: dir.clone(), out_dir: dir };
-                let o = pipeline::run(exp_ref, reg_ref, &dest, PipelineOptions { run: run_opts, force })?;
+                let o = pipeline::run(exp_ref, &dest, PipelineOptions { run: run_opts, force })?;
                 Ok((o.reports, o.files, o.records))
             }
             None => {
                 let mut collector = Collector::new(None)?;
-                engine::run_experiment(exp_ref, reg_ref, run_opts, &mut collector)?;
-                let mut records = Vec::new();
-                for (i, c) in exp_ref.cases.iter().enumerate().filter(|(_, c)| c.runs == 1) {
-                    records.push((i, engine::record_run(c, reg_ref, 0)?));
-                }
+                let records = engine::run_experiment(exp_ref, run_opts, &mut collector)?;
                 Ok((collector.reports, Vec::new(), records))
             }
         }
@@ -188,56 +167,41 @@ fn records_text(rec: &RunRecorder) -> PyResult<String> {
     String::from_utf8(bytes).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
-/// The one-case experiment of `simulate`: its spec and estimator choice, checked by the
-/// experiment parser.
+/// An estimator's parameter error, naming the key as the caller wrote it.
+fn estimator_error(e: EstimatorError) -> PyErr {
+    match &e {
+        EstimatorError::Config { key, .. } | EstimatorError::InvalidParameter { key, .. } if !key.is_empty() => {
+            ConfigError::new_err(format!("`estimator.{key}`: {e}"))
+        }
+        _ => ConfigError::new_err(e.to_string()),
+    }
+}
+
+/// The one-case experiment of `simulate`, checked by the experiment parser; a directly
+/// passed `object` is its estimator.
 fn single_run_case(
     py: Python<'_>,
     config: &Bound<'_, PyDict>,
     seed: u64,
-    object: bool,
-) -> PyResult<(config::Case, Registry)> {
-    let mut base = dict_to_table(config, "")?;
-    if object {
-        let mut t = toml::Table::new();
-        t.insert("name".into(), toml::Value::String(OBJECT_NAME.into()));
-        base.insert("estimator".into(), toml::Value::Table(t));
-    }
-    let mut doc = toml::Table::new();
-    doc.insert("name".into(), toml::Value::String("simulate".into()));
-    doc.insert("seed".into(), toml::Value::Integer(seed as i64));
-    doc.insert("runs".into(), toml::Value::Integer(1));
-    doc.insert("base".into(), toml::Value::Table(base));
+    object: Option<Py<PyAny>>,
+) -> PyResult<config::Case> {
+    let mut base = dict_to_json(config, "")?;
+    let reg = match object {
+        Some(o) => {
+            base.insert("estimator".into(), serde_json::json!({ "name": OBJECT_NAME }));
+            registry_with_object(o)
+        }
+        None => registry(),
+    };
+    let doc = serde_json::json!({ "name": "simulate", "seed": seed, "runs": 1, "base": base });
     let text = toml::to_string(&doc).map_err(|e| ConfigError::new_err(e.to_string()))?;
-    let reg = if object { registry_with_object() } else { registry() };
-    let exp = py.detach(|| config::parse(Path::new("<simulate>"), &text, &reg)).map_err(|e| {
+    let mut exp = py.detach(|| config::parse(Path::new("<simulate>"), &text, &reg)).map_err(|e| {
         // The text is generated: name the key as the caller wrote it, without a location.
         let key = e.key.strip_prefix("base.").unwrap_or(&e.key);
         ConfigError::new_err(format!("simulate: `{key}`: {}", e.reason))
     })?;
-    let case = exp.cases.into_iter().next().ok_or_else(|| ConfigError::new_err("no case"))?;
-    Ok((case, reg))
-}
-
-/// The estimator of a run: a Python object, or the registered one named by the case.
-fn build_run_estimator(
-    py: Python<'_>,
-    case: &config::Case,
-    reg: &Registry,
-    spec: &RunSpec,
-    object: Option<Py<PyAny>>,
-) -> PyResult<Box<dyn DepthEstimator>> {
-    let ctx = spec.estimator_context().map_err(|e| ConfigError::new_err(e.to_string()))?;
-    match object {
-        Some(o) => Ok(Box::new(PyEstimator::new(py, o, OBJECT_NAME, ctx.focal))),
-        None => {
-            let e = ReplayEstimator {
-                name: case.estimator.name.clone(),
-                params: case.estimator.params.clone(),
-                label: case.label.clone(),
-            };
-            py.detach(|| replay::build_estimator(reg, &e, &ctx)).map_err(|e| ConfigError::new_err(e.to_string()))
-        }
-    }
+    make_interruptible(&mut exp);
+    exp.cases.into_iter().next().ok_or_else(|| ConfigError::new_err("no case"))
 }
 
 /// One closed-loop run: `config` holds `scenario`, `sensors`, `losses` and, unless
@@ -253,9 +217,10 @@ fn _simulate(
     object: Option<Py<PyAny>>,
     log: bool,
 ) -> PyResult<(String, String)> {
-    let (case, reg) = single_run_case(py, config, seed, object.is_some())?;
-    let spec = RunSpec { run, ..case.spec.clone() };
-    let mut est = build_run_estimator(py, &case, &reg, &spec, object)?;
+    let case = single_run_case(py, config, seed, object)?;
+    let spec = case.spec.with_run(run);
+    let ctx = spec.estimator_context().map_err(|e| ConfigError::new_err(e.to_string()))?;
+    let mut est = py.detach(|| case.estimator.checked.build(&ctx)).map_err(|e| ConfigError::new_err(e.to_string()))?;
     if log {
         let text = run_detached(py, || vsloss_experiments::log::export(&spec, est.as_mut()))?
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
@@ -263,7 +228,7 @@ fn _simulate(
     }
     let (outcome, rec) = run_detached(py, || {
         let mut rec = RunRecorder::default();
-        run_simulation(&spec, est.as_mut(), &mut rec).map(|o| (o, rec))
+        vsloss_core::simulate(&spec, est.as_mut(), &mut [(&mut rec, ObserverMode::Always)]).map(|o| (o, rec))
     })?
     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     let json = serde_json::to_string(&outcome).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
@@ -287,36 +252,32 @@ fn _replay(
         vsloss_experiments::log::read(Path::new(source))
     }
     .map_err(|e| ConfigError::new_err(e.to_string()))?;
-    let ctx = log.estimator_context();
-    let reg = registry();
-    let (spec, mut est): (ReplayEstimator, Box<dyn DepthEstimator>) = match (object, estimator) {
+    let spec = match (object, estimator) {
         (Some(o), _) => {
-            let est = PyEstimator::new(py, o, OBJECT_NAME, ctx.focal);
-            let name = est.name().to_string();
-            (ReplayEstimator { name: name.clone(), params: toml::Table::new(), label: name }, Box::new(est))
+            let label = o.bind(py).getattr("name").ok().and_then(|n| n.extract::<String>().ok());
+            ReplayEstimator { checked: object_spec(o), label: label.unwrap_or_else(|| OBJECT_NAME.to_string()) }
         }
         (None, Some(d)) => {
-            let mut params = dict_to_table(d, "estimator")?;
+            let mut params = dict_to_json(d, "estimator")?;
             let name = match params.remove("name") {
-                Some(toml::Value::String(s)) => s,
+                Some(serde_json::Value::String(s)) => s,
                 _ => return Err(ConfigError::new_err("estimator: `name` (a string) is required")),
             };
             let label = match params.remove("label") {
-                Some(toml::Value::String(s)) => s,
-                _ => name.clone(),
+                Some(serde_json::Value::String(s)) => Some(s),
+                None => None,
+                Some(_) => return Err(ConfigError::new_err("estimator: `label` must be a string")),
             };
-            let spec = ReplayEstimator { name, params, label };
-            let est = replay::build_estimator(&reg, &spec, &ctx).map_err(|e| ConfigError::new_err(e.to_string()))?;
-            (spec, est)
+            ReplayEstimator::check(&registry(), &name, serde_json::Value::Object(params), label)
+                .map_err(estimator_error)?
         }
         (None, None) => return Err(ConfigError::new_err("replay needs an estimator")),
     };
-    let estimates = run_detached(py, || replay::replay_estimates(&log, est.as_mut(), &mut || false))?
-        .ok_or_else(|| PyRuntimeError::new_err("replay interrupted"))?;
-    let summary = replay::summarise(&log, &estimates);
-    let run = replay::ReplayRun { label: spec.label.clone(), estimator: spec.name.clone(), estimates, summary };
+    let spec = ReplayEstimator { checked: interruptible(spec.checked), label: spec.label };
     let plan = ReplayPlan { name: "replay".into(), logs: vec![log], estimators: vec![spec] };
-    let runs = vec![vec![run]];
+    let runs = run_detached(py, || replay::run_plan(&plan, &mut || false))?
+        .map_err(to_py_err)?
+        .ok_or_else(|| PyRuntimeError::new_err("replay interrupted"))?;
     Ok((replay::estimates_csv(&plan, &runs), replay::summary_csv(&plan, &runs)))
 }
 

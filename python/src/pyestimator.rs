@@ -15,15 +15,15 @@
 //! driver. Either way it is counted and never reaches `L`. An exception raised by
 //! `update` ends the run and is re-raised to the caller, with the sample index added.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 use vsloss_core::estimator::{DepthEstimate, DepthEstimator, EstimatorContext, NoEstimate, Observation};
-use vsloss_estimators::{EstimatorError, Registration, Registry};
+use vsloss_estimators::{BuildEstimator, CheckedSpec, EstimatorError, Registration, Registry};
 
-use crate::convert::toml_to_py;
-use crate::interrupt::{fail, Interruptible};
+use crate::convert::json_to_py;
+use crate::interrupt::fail;
 
 /// A Python object driven as a [`DepthEstimator`].
 pub struct PyEstimator {
@@ -146,12 +146,14 @@ impl DepthEstimator for PyEstimator {
     }
 }
 
-/// Python estimator factories registered by name: `factory(params, context)`.
-static FACTORIES: Mutex<Vec<(&'static str, Py<PyAny>)>> = Mutex::new(Vec::new());
+/// A registered Python estimator factory, `factory(params, context)`.
+struct Factory {
+    name: &'static str,
+    factory: Arc<Py<PyAny>>,
+}
 
-/// At most this many Python estimators can be registered (each name takes a constructor
-/// slot for the registry, whose constructors are plain functions).
-pub const MAX_PYTHON_ESTIMATORS: usize = 32;
+/// The Python estimators registered by name, in registration order.
+static FACTORIES: Mutex<Vec<Factory>> = Mutex::new(Vec::new());
 
 fn context_dict<'py>(py: Python<'py>, ctx: &EstimatorContext) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -164,116 +166,119 @@ fn context_dict<'py>(py: Python<'py>, ctx: &EstimatorContext) -> PyResult<Bound<
     Ok(d)
 }
 
-fn build_slot<const I: usize>(
-    params: &toml::Table,
-    ctx: &EstimatorContext,
-) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
-    let entry = FACTORIES.lock().ok().and_then(|f| f.get(I).map(|(n, o)| (*n, Python::attach(|py| o.clone_ref(py)))));
-    let Some((name, factory)) = entry else {
-        return Err(EstimatorError::Config { estimator: format!("python slot {I}"), reason: "not registered".into() });
-    };
-    let built = Python::attach(|py| -> PyResult<Py<PyAny>> {
-        let p = PyDict::new(py);
-        for (k, v) in params {
-            p.set_item(k, toml_to_py(py, v)?)?;
-        }
-        Ok(factory.bind(py).call1((p, context_dict(py, ctx)?))?.unbind())
-    });
-    match built {
-        Ok(object) => {
-            let est = Python::attach(|py| PyEstimator::new(py, object, name, ctx.focal));
-            Ok(Box::new(est))
-        }
-        Err(e) => {
-            Err(EstimatorError::Config { estimator: name.to_string(), reason: format!("the factory raised {e}") })
-        }
+/// The checked spec of a registered Python estimator: the factory and the parameters it
+/// is called with for every run. Checking the parameters is the factory's business: it
+/// runs once when an experiment is loaded (the registry builds every case once), so a
+/// factory that raises is a load error.
+struct FactorySpec {
+    name: &'static str,
+    factory: Arc<Py<PyAny>>,
+    params: serde_json::Value,
+}
+
+impl std::fmt::Debug for FactorySpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FactorySpec").field("name", &self.name).field("params", &self.params).finish()
     }
 }
 
-macro_rules! slots {
-    ($($i:literal)*) => { [$(build_slot::<$i> as vsloss_estimators::BuildFn),*] };
-}
+impl BuildEstimator for FactorySpec {
+    fn name(&self) -> &'static str {
+        self.name
+    }
 
-const SLOTS: [vsloss_estimators::BuildFn; MAX_PYTHON_ESTIMATORS] =
-    slots!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31);
+    fn build(&self, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+        vsloss_estimators::validate_context(self.name, ctx)?;
+        Python::attach(|py| -> PyResult<PyEstimator> {
+            let object = self.factory.bind(py).call1((json_to_py(py, &self.params)?, context_dict(py, ctx)?))?;
+            Ok(PyEstimator::new(py, object.unbind(), self.name, ctx.focal))
+        })
+        .map(|e| Box::new(e) as Box<dyn DepthEstimator>)
+        .map_err(|e| EstimatorError::Config {
+            estimator: self.name.to_string(),
+            key: String::new(),
+            reason: format!("the factory raised {e}"),
+        })
+    }
+
+    fn window_size(&self) -> Option<usize> {
+        None
+    }
+}
 
 /// Registers (or replaces) a Python estimator factory under `name`.
 pub fn register(name: &str, factory: Py<PyAny>) -> Result<(), String> {
-    if Registry::builtin().get(name).is_ok() {
-        return Err(format!("`{name}` is a built-in estimator; choose another name"));
+    if Registry::builtin().get(name).is_ok() || name == OBJECT_NAME {
+        return Err(format!("`{name}` is taken by a built-in estimator; choose another name"));
     }
     let mut f = FACTORIES.lock().map_err(|_| "the registry lock is poisoned".to_string())?;
-    if let Some(slot) = f.iter_mut().find(|(n, _)| *n == name) {
-        slot.1 = factory;
+    let factory = Arc::new(factory);
+    if let Some(entry) = f.iter_mut().find(|e| e.name == name) {
+        entry.factory = factory;
         return Ok(());
     }
-    if f.len() >= MAX_PYTHON_ESTIMATORS {
-        return Err(format!("at most {MAX_PYTHON_ESTIMATORS} Python estimators can be registered"));
-    }
-    // Registry names are `&'static str`: a registered name lives as long as the process.
-    f.push((Box::leak(name.to_string().into_boxed_str()), factory));
+    // Registry names are `&'static str`: each distinct registered name lives as long as
+    // the process (re-registering a name reuses it).
+    f.push(Factory { name: Box::leak(name.to_string().into_boxed_str()), factory });
     Ok(())
 }
 
 /// The names of the registered Python estimators.
 pub fn registered() -> Vec<&'static str> {
-    FACTORIES.lock().map(|f| f.iter().map(|(n, _)| *n).collect()).unwrap_or_default()
+    FACTORIES.lock().map(|f| f.iter().map(|e| e.name).collect()).unwrap_or_default()
 }
 
-fn interruptible_builtin<const I: usize>(
-    params: &toml::Table,
-    ctx: &EstimatorContext,
-) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
-    let builtin = Registry::builtin();
-    let Some(r) = builtin.entries().get(I) else {
-        return Err(EstimatorError::Config { estimator: format!("built-in {I}"), reason: "no such estimator".into() });
-    };
-    Ok(Box::new(Interruptible((r.build)(params, ctx)?)))
-}
-
-macro_rules! builtins {
-    ($($i:literal)*) => { [$(interruptible_builtin::<$i> as vsloss_estimators::BuildFn),*] };
-}
-
-const BUILTIN_SLOTS: [vsloss_estimators::BuildFn; 16] = builtins!(0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15);
-
-/// The registry of the Python API: the built-in estimators, interruptible, and the
-/// registered Python estimators.
+/// The registry of the Python API: the built-in estimators and the registered Python
+/// ones. Its specs are wrapped by [`crate::interrupt::interruptible`] where they are run.
 pub fn registry() -> Registry {
     let mut reg = Registry::builtin();
-    let builtin: Vec<Registration> = reg.entries().to_vec();
-    for (i, r) in builtin.iter().enumerate().take(BUILTIN_SLOTS.len()) {
-        reg.register(Registration { build: BUILTIN_SLOTS[i], ..*r });
-    }
-    for (i, name) in registered().into_iter().enumerate() {
-        reg.register(Registration { name, summary: "estimator written in Python", build: SLOTS[i] });
+    let factories: Vec<(&'static str, Arc<Py<PyAny>>)> =
+        FACTORIES.lock().map(|f| f.iter().map(|e| (e.name, e.factory.clone())).collect()).unwrap_or_default();
+    for (name, factory) in factories {
+        reg.add(Registration::custom(name, "estimator written in Python", move |params: serde_json::Value| {
+            Ok(Arc::new(FactorySpec { name, factory: factory.clone(), params }) as CheckedSpec)
+        }));
     }
     reg
 }
 
-/// A registration for a Python object passed directly to `simulate` or `replay`: only
-/// used to validate the rest of the configuration; the object itself runs.
+/// The name under which a Python object passed directly to `simulate` or `replay` runs.
 pub const OBJECT_NAME: &str = "python-object";
 
-fn build_placeholder(_: &toml::Table, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
-    vsloss_estimators::validate_context(OBJECT_NAME, ctx)?;
-    Ok(Box::new(Placeholder))
+/// The spec of a Python object passed directly: every build drives that same object.
+struct ObjectSpec(Arc<Py<PyAny>>);
+
+impl std::fmt::Debug for ObjectSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(OBJECT_NAME)
+    }
 }
 
-struct Placeholder;
-
-impl DepthEstimator for Placeholder {
-    fn name(&self) -> &str {
+impl BuildEstimator for ObjectSpec {
+    fn name(&self) -> &'static str {
         OBJECT_NAME
     }
-    fn update(&mut self, _: &Observation<'_>, out: &mut [DepthEstimate]) {
-        out.fill(DepthEstimate::Missing(NoEstimate::Invalid));
+
+    fn build(&self, ctx: &EstimatorContext) -> Result<Box<dyn DepthEstimator>, EstimatorError> {
+        vsloss_estimators::validate_context(OBJECT_NAME, ctx)?;
+        Ok(Box::new(Python::attach(|py| PyEstimator::new(py, self.0.clone_ref(py), OBJECT_NAME, ctx.focal))))
+    }
+
+    fn window_size(&self) -> Option<usize> {
+        None
     }
 }
 
-/// [`registry`] plus the placeholder of a directly passed object.
-pub fn registry_with_object() -> Registry {
+/// The checked spec of a directly passed Python object.
+pub fn object_spec(object: Py<PyAny>) -> CheckedSpec {
+    Arc::new(ObjectSpec(Arc::new(object)))
+}
+
+/// [`registry`] plus the directly passed `object` under [`OBJECT_NAME`] (it takes no
+/// parameters).
+pub fn registry_with_object(object: Py<PyAny>) -> Registry {
     let mut reg = registry();
-    reg.register(Registration { name: OBJECT_NAME, summary: "a Python object", build: build_placeholder });
+    let spec = object_spec(object);
+    reg.add(Registration::custom(OBJECT_NAME, "a Python object", move |_: serde::de::IgnoredAny| Ok(spec.clone())));
     reg
 }

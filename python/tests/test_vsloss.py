@@ -257,6 +257,54 @@ def test_a_registered_python_estimator_appears_beside_the_built_in_ones(tmp_path
         assert np.array_equal(r1["samples"][case]["error_rms"], r2["samples"][case]["error_rms"], equal_nan=True)
 
 
+def test_estimators_report_the_typed_defaults_of_every_built_in():
+    est = {e["name"]: e for e in vsloss.estimators()}
+    assert {"paper-eq24-adaptive", "algebraic-ls", "active-sfm"} <= set(est)
+    for e in est.values():
+        if not e["python"]:
+            assert e["params"], e["name"]
+    assert est["paper-eq24"]["params"]["degeneracy"]["min_depth"] == 0.001
+    assert est["active-sfm"]["params"]["h"] == [10.0, 10.0]
+    assert est["paper-eq24-adaptive"]["params"]["n_min"] == 5
+
+
+def test_a_raising_factory_is_a_located_configuration_error():
+    def factory(params, ctx):
+        raise ValueError("no such thing")
+
+    vsloss.register_estimator("py-raises", factory)
+    assert next(e for e in vsloss.estimators() if e["name"] == "py-raises")["params"] == {}
+    text = SMALL + '[[case]]\nname = "c"\nestimator = { name = "py-raises" }\n'
+    message = r"<text>:22:13: `case\[2\]\.estimator`: the factory raised ValueError: no such thing"
+    with pytest.raises(vsloss.ConfigError, match=message):
+        vsloss.run_experiment(text, progress=False)
+
+
+def test_replay_reads_parameter_dicts_through_the_registry(tmp_path):
+    path = tmp_path / "run.csv"
+    vsloss.export_log(path, estimator="exact-ls")
+    seen = []
+
+    def factory(params, ctx):
+        seen.append((params, ctx["n_points"]))
+        return PyExactLs(n_pc=params["n_pc"], m=1)
+
+    vsloss.register_estimator("py-exact", factory)
+    py = vsloss.replay(str(path), {"name": "py-exact", "n_pc": 7, "label": "mine"})
+    rust = vsloss.replay(str(path), {"name": "exact-ls", "n_pc": 7})
+    assert seen == [({"n_pc": 7}, 4)]
+    assert py["summary"]["estimator"] == "mine" and py["summary"]["name"] == "py-exact"
+    assert py["summary"]["valid"] > 1000 and rust["summary"]["valid"] > 1000
+    # Noise-free, the numpy exact-ls of the factory and the Rust one agree where both answer.
+    both = (py["estimates"]["estimate_status"] == "valid") & (rust["estimates"]["estimate_status"] == "valid")
+    assert both.sum() > 1000
+    assert np.max(np.abs(py["estimates"]["estimate"][both] - rust["estimates"]["estimate"][both])) < 1e-9
+    with pytest.raises(vsloss.ConfigError, match=r"`estimator.n_pc`: estimator `exact-ls`: invalid type"):
+        vsloss.replay(str(path), {"name": "exact-ls", "n_pc": "ten"})
+    with pytest.raises(vsloss.ConfigError, match=r"`estimator.npc`"):
+        vsloss.replay(str(path), {"name": "exact-ls", "npc": 7})
+
+
 def test_replaying_an_exported_noise_free_log_gives_the_closed_loop_estimates(tmp_path):
     est = {"name": "exact-ls", "n_pc": 10}
     rec = vsloss.simulate(estimator=est)

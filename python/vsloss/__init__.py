@@ -83,7 +83,8 @@ def run_experiment(
 
     Returns ``{"name", "summary": table, "samples": {case: table}, "records": {case:
     table}, "files": [...]}``: the summary (one row per case), the per-sample statistics
-    of each case and the run-0 records of the single-run cases, as tables of arrays.
+    of each case and the run-0 records of the single-run cases (and of the cases a record
+    figure draws), as tables of arrays.
     With ``out`` the usual outputs are written there, as ``vsloss run --out`` does.
     Configuration errors raise ``ConfigError`` with the file:line:column message.
     """
