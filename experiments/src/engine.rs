@@ -782,7 +782,7 @@ pub fn record_cases(exp: &Experiment) -> Vec<usize> {
 }
 
 /// The spec of run `run` of a case and a fresh estimator for it.
-fn prepare_run(case: &Case, run: u64) -> Result<(CheckedRunSpec, Box<dyn DepthEstimator>), ExperimentError> {
+pub(crate) fn prepare_run(case: &Case, run: u64) -> Result<(CheckedRunSpec, Box<dyn DepthEstimator>), ExperimentError> {
     let spec = case.spec.with_run(run);
     let ctx = spec.estimator_context().map_err(|source| ExperimentError::Core { case: case.name.clone(), source })?;
     let est = case
