@@ -816,7 +816,7 @@ mod tests {
     static BUILDS: AtomicUsize = AtomicUsize::new(0);
 
     /// An estimator from outside the estimators crate that counts how often it is built.
-    #[derive(Debug, Clone, Default, Deserialize)]
+    #[derive(Debug, Clone, Default, Deserialize, serde::Serialize)]
     #[serde(deny_unknown_fields, default)]
     struct CountingParams {
         depth: f64,
