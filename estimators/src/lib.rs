@@ -24,6 +24,7 @@ pub mod kalman;
 pub mod lsq;
 pub mod paper_eq24;
 pub mod paper_eq24_adaptive;
+pub mod paper_pc;
 pub mod registry;
 pub mod robust_huber;
 #[cfg(test)]

@@ -123,6 +123,13 @@ pub(crate) fn eq24_terms(a: &crate::affine::AffineTerms, f: f64, xt: f64, yt: f6
     (num, den)
 }
 
+impl Eq24 {
+    /// The solve for focal length `focal`, px, over windows of at most `n_pc` frames.
+    pub(crate) fn new(focal: f64, n_pc: usize) -> Self {
+        Eq24 { focal, scratch: vec![0.0; 5 * n_pc] }
+    }
+}
+
 impl WindowSolve for Eq24 {
     const NAME: &'static str = NAME;
 
@@ -201,8 +208,7 @@ impl WindowSolve for Eq24 {
 impl PaperEq24 {
     /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: PaperEq24Config, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
-        let solve = Eq24 { focal: ctx.focal, scratch: vec![0.0; 5 * config.n_pc] };
-        Windowed::with_solver(solve, config.n_pc, config.degeneracy, ctx)
+        Windowed::with_solver(Eq24::new(ctx.focal, config.n_pc), config.n_pc, config.degeneracy, ctx)
     }
 }
 

@@ -183,6 +183,7 @@ impl Registry {
         let mut r = Registry::default();
         r.register::<crate::paper_eq24::PaperEq24Config>();
         r.register::<crate::paper_eq24_adaptive::AdaptiveEq24Config>();
+        r.register::<crate::paper_pc::PaperPcConfig>();
         r.register::<crate::exact_ls::ExactLsConfig>();
         r.register::<crate::algebraic_ls::AlgebraicLsConfig>();
         r.register::<crate::focal_refinement::FocalRefinementConfig>();

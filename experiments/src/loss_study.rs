@@ -107,6 +107,14 @@ pub fn settings() -> Vec<Setting> {
             initialisation: None,
         },
         Setting {
+            name: "paper-pc",
+            label: "paper-pc (eq. 10 predictor fused with eq. 24), estimated depth in L",
+            estimator: "paper-pc",
+            params: json!({ "n_pc": 25 }),
+            depth_in_l: DepthInL::Estimated,
+            initialisation: None,
+        },
+        Setting {
             name: "kalman",
             label: "kalman, estimated depth in L",
             estimator: "kalman",
