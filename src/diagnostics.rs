@@ -98,7 +98,9 @@ pub fn controller_interaction(points: &[DiagnosticPoint], mode: DepthInL) -> DMa
             out
         }),
         DepthInL::Desired => stacked(points, |p| PointFeature::new(p.s[0], p.s[1]).interaction(p.z_star)),
-        DepthInL::True | DepthInL::Estimated => stacked(points, |p| PointFeature::new(p.s[0], p.s[1]).interaction(p.z_used)),
+        DepthInL::True | DepthInL::Estimated => {
+            stacked(points, |p| PointFeature::new(p.s[0], p.s[1]).interaction(p.z_used))
+        }
     }
 }
 
