@@ -99,15 +99,18 @@ pub struct FrameWindow {
     py: Vec<f64>,
     seq: Vec<u64>,
     /// Shared ring of the poses of the samples at which any point was measured: component
-    /// `c` of slot `s` at `c * 2 capacity + s` (mirrored).
+    /// `c` of slot `s` at `c * 2 capacity + s` (mirrored), then `LANES` slots of padding
+    /// so that `relative_soa` may read whole lanes past the window.
     poses: Vec<f64>,
     shared_next: usize,
     shared_len: usize,
     /// Number of shared pushes so far (the next sequence number).
     shared_count: u64,
     /// Transforms of the shared frames to the pose of the last `update_shared`: component
-    /// `c` of frame `j` (oldest first) at `c * capacity + j`.
+    /// `c` of frame `j` (oldest first) at `c * rel_stride + j`.
     shared_rel: Vec<f64>,
+    /// `capacity` rounded up to whole lanes of `relative_soa`.
+    rel_stride: usize,
     /// Frames held in `shared_rel`.
     shared_rel_len: usize,
 }
@@ -116,6 +119,7 @@ impl FrameWindow {
     /// A window of `capacity >= 1` frames for each of `n_points` points.
     pub fn new(n_points: usize, capacity: usize) -> Self {
         let capacity = capacity.max(1);
+        let rel_stride = capacity.div_ceil(LANES) * LANES;
         let empty = WindowFrame { sample: 0, pose: CameraToWorld::identity(), pixel: Pixel::default() };
         FrameWindow {
             capacity,
@@ -124,11 +128,12 @@ impl FrameWindow {
             px: vec![0.0; n_points * 2 * capacity],
             py: vec![0.0; n_points * 2 * capacity],
             seq: vec![0; n_points * 2 * capacity],
-            poses: vec![0.0; POSE_COMPONENTS * 2 * capacity],
+            poses: vec![0.0; POSE_COMPONENTS * 2 * capacity + LANES],
             shared_next: 0,
             shared_len: 0,
             shared_count: 0,
-            shared_rel: vec![0.0; POSE_COMPONENTS * capacity],
+            shared_rel: vec![0.0; POSE_COMPONENTS * rel_stride],
+            rel_stride,
             shared_rel_len: 0,
         }
     }
@@ -206,12 +211,21 @@ impl FrameWindow {
         let n = self.shared_len;
         self.shared_rel_len = n;
         let start = self.shared_next + cap - n;
-        let src: [&[f64]; POSE_COMPONENTS] = std::array::from_fn(|c| &self.poses[c * 2 * cap + start..][..n]);
-        let mut chunks = self.shared_rel.chunks_exact_mut(cap);
+        let stride = self.rel_stride;
+        // Whole lanes: at most `LANES - 1` frames past the window, inside the padding.
+        let n_lanes = n.div_ceil(LANES) * LANES;
+        let src: [&[f64]; POSE_COMPONENTS] = std::array::from_fn(|c| &self.poses[c * 2 * cap + start..][..n_lanes]);
+        let mut chunks = self.shared_rel.chunks_exact_mut(stride);
         let dst: [&mut [f64]; POSE_COMPONENTS] = std::array::from_fn(|_| match chunks.next() {
-            Some(chunk) => &mut chunk[..n],
+            Some(chunk) => &mut chunk[..n_lanes],
             None => unreachable!("shared_rel holds POSE_COMPONENTS chunks"),
         });
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { relative_soa_avx2(&src, current, dst) };
+            return;
+        }
         relative_soa(&src, current, dst);
     }
 
@@ -230,7 +244,7 @@ impl FrameWindow {
         if self.seq[end - n] + n as u64 != self.shared_count {
             return None;
         }
-        let rel = |c: usize| &self.shared_rel[c * cap + self.shared_rel_len - n..][..n];
+        let rel = |c: usize| &self.shared_rel[c * self.rel_stride + self.shared_rel_len - n..][..n];
         Some(AlignedFrames {
             rotation: std::array::from_fn(rel),
             t: [rel(9), rel(10), rel(11)],
@@ -305,57 +319,104 @@ impl FrameWindow {
     }
 }
 
+/// Frames transformed together by [`relative_soa`]: one AVX2 register of `f64`.
+const LANES: usize = 4;
+
+/// `LANES` consecutive values of one component.
+type Lane = [f64; LANES];
+
+/// The rotation (row-major) and translation of the current pose.
+struct Current {
+    q: [f64; 9],
+    c: [f64; 3],
+}
+
+/// `a * b + c * d + e * f`, lane by lane, summed left to right.
+#[inline(always)]
+fn dot3(a: &Lane, b: &Lane, c: &Lane, d: &Lane, e: &Lane, f: &Lane) -> Lane {
+    std::array::from_fn(|l| a[l] * b[l] + c[l] * d[l] + e[l] * f[l])
+}
+
+/// `a * x + b * y + c * z` with scalar `x, y, z`, lane by lane, summed left to right.
+#[inline(always)]
+fn dot3s(a: &Lane, x: f64, b: &Lane, y: f64, c: &Lane, z: f64) -> Lane {
+    std::array::from_fn(|l| a[l] * x + b[l] * y + c[l] * z)
+}
+
+/// The transforms of `LANES` frames: `r` holds their components as in
+/// `FrameWindow::poses`, the result as in `FrameWindow::shared_rel`.
+#[inline(always)]
+fn relative_lanes(r: &[Lane; POSE_COMPONENTS], cur: &Current) -> [Lane; POSE_COMPONENTS] {
+    let [q00, q01, q02, q10, q11, q12, q20, q21, q22] = cur.q;
+    let [cx, cy, cz] = cur.c;
+    // rt = R_j^T: rt[a][k] = R_j[k][a].
+    let [a00, a10, a20, a01, a11, a21, a02, a12, a22, tx, ty, tz] = r;
+    // rel = rt * R_t.
+    let m00 = dot3s(a00, q00, a01, q10, a02, q20);
+    let m01 = dot3s(a00, q01, a01, q11, a02, q21);
+    let m02 = dot3s(a00, q02, a01, q12, a02, q22);
+    let m10 = dot3s(a10, q00, a11, q10, a12, q20);
+    let m11 = dot3s(a10, q01, a11, q11, a12, q21);
+    let m12 = dot3s(a10, q02, a11, q12, a12, q22);
+    let m20 = dot3s(a20, q00, a21, q10, a22, q20);
+    let m21 = dot3s(a20, q01, a21, q11, a22, q21);
+    let m22 = dot3s(a20, q02, a21, q12, a22, q22);
+    // translation = rt * (t_t - t_j).
+    let d0: Lane = std::array::from_fn(|l| cx - tx[l]);
+    let d1: Lane = std::array::from_fn(|l| cy - ty[l]);
+    let d2: Lane = std::array::from_fn(|l| cz - tz[l]);
+    let u0 = dot3(a00, &d0, a01, &d1, a02, &d2);
+    let u1 = dot3(a10, &d0, a11, &d1, a12, &d2);
+    let u2 = dot3(a20, &d0, a21, &d1, a22, &d2);
+    // T = -(rel^T translation).
+    let o0 = dot3(&m00, &u0, &m10, &u1, &m20, &u2).map(|v| -v);
+    let o1 = dot3(&m01, &u0, &m11, &u1, &m21, &u2).map(|v| -v);
+    let o2 = dot3(&m02, &u0, &m12, &u1, &m22, &u2).map(|v| -v);
+    [m00, m01, m02, m10, m11, m12, m20, m21, m22, o0, o1, o2]
+}
+
 /// `H_C(tj)/C(t)` for every frame `j` of `src` (components as in `FrameWindow::poses`) to
 /// `current`, into `dst` (rotation row-major, then `T`), with the operation order of
-/// `relative_to` and `inverse_translation`.
-#[inline]
-fn relative_soa(src: &[&[f64]; POSE_COMPONENTS], current: &CameraToWorld, dst: [&mut [f64]; POSE_COMPONENTS]) {
+/// `relative_to` and `inverse_translation`. Frames go `LANES` at a time, each lane with
+/// the scalar operations, so the result does not depend on the vector width; the slices
+/// are a whole number of lanes long (the frames past the window compute values nobody
+/// reads).
+#[inline(always)]
+fn relative_soa(src: &[&[f64]; POSE_COMPONENTS], current: &CameraToWorld, mut dst: [&mut [f64]; POSE_COMPONENTS]) {
     let n = dst[0].len();
+    debug_assert!(n.is_multiple_of(LANES) && src.iter().all(|s| s.len() == n));
     let q = &current.rotation;
-    let (c00, c01, c02) = (q[(0, 0)], q[(0, 1)], q[(0, 2)]);
-    let (c10, c11, c12) = (q[(1, 0)], q[(1, 1)], q[(1, 2)]);
-    let (c20, c21, c22) = (q[(2, 0)], q[(2, 1)], q[(2, 2)]);
-    let (cx, cy, cz) = (current.translation.x, current.translation.y, current.translation.z);
-    let [r00, r01, r02, r10, r11, r12, r20, r21, r22, tx, ty, tz] = src.map(|s| &s[..n]);
-    let [h00, h01, h02, h10, h11, h12, h20, h21, h22, o0, o1, o2] = dst;
-    let (h00, h01, h02, h10, h11, h12) =
-        (&mut h00[..n], &mut h01[..n], &mut h02[..n], &mut h10[..n], &mut h11[..n], &mut h12[..n]);
-    let (h20, h21, h22, o0, o1, o2) =
-        (&mut h20[..n], &mut h21[..n], &mut h22[..n], &mut o0[..n], &mut o1[..n], &mut o2[..n]);
-    for j in 0..n {
-        // rt = R_j^T: rt[a][k] = R_j[k][a].
-        let (a00, a01, a02) = (r00[j], r10[j], r20[j]);
-        let (a10, a11, a12) = (r01[j], r11[j], r21[j]);
-        let (a20, a21, a22) = (r02[j], r12[j], r22[j]);
-        // rel = rt * R_t.
-        let m00 = a00 * c00 + a01 * c10 + a02 * c20;
-        let m01 = a00 * c01 + a01 * c11 + a02 * c21;
-        let m02 = a00 * c02 + a01 * c12 + a02 * c22;
-        let m10 = a10 * c00 + a11 * c10 + a12 * c20;
-        let m11 = a10 * c01 + a11 * c11 + a12 * c21;
-        let m12 = a10 * c02 + a11 * c12 + a12 * c22;
-        let m20 = a20 * c00 + a21 * c10 + a22 * c20;
-        let m21 = a20 * c01 + a21 * c11 + a22 * c21;
-        let m22 = a20 * c02 + a21 * c12 + a22 * c22;
-        // translation = rt * (t_t - t_j).
-        let (d0, d1, d2) = (cx - tx[j], cy - ty[j], cz - tz[j]);
-        let u0 = a00 * d0 + a01 * d1 + a02 * d2;
-        let u1 = a10 * d0 + a11 * d1 + a12 * d2;
-        let u2 = a20 * d0 + a21 * d1 + a22 * d2;
-        // T = -(rel^T translation).
-        o0[j] = -(m00 * u0 + m10 * u1 + m20 * u2);
-        o1[j] = -(m01 * u0 + m11 * u1 + m21 * u2);
-        o2[j] = -(m02 * u0 + m12 * u1 + m22 * u2);
-        h00[j] = m00;
-        h01[j] = m01;
-        h02[j] = m02;
-        h10[j] = m10;
-        h11[j] = m11;
-        h12[j] = m12;
-        h20[j] = m20;
-        h21[j] = m21;
-        h22[j] = m22;
+    let cur = Current {
+        q: [q[(0, 0)], q[(0, 1)], q[(0, 2)], q[(1, 0)], q[(1, 1)], q[(1, 2)], q[(2, 0)], q[(2, 1)], q[(2, 2)]],
+        c: [current.translation.x, current.translation.y, current.translation.z],
+    };
+    let blocks = n / LANES;
+    let mut src_lanes: [&[Lane]; POSE_COMPONENTS] = [&[]; POSE_COMPONENTS];
+    for (l, s) in src_lanes.iter_mut().zip(src) {
+        *l = &s.as_chunks::<LANES>().0[..blocks];
     }
+    let mut dst_lanes: [&mut [Lane]; POSE_COMPONENTS] = Default::default();
+    for (l, d) in dst_lanes.iter_mut().zip(dst.iter_mut()) {
+        *l = &mut d.as_chunks_mut::<LANES>().0[..blocks];
+    }
+    for b in 0..blocks {
+        let mut r = [[0.0; LANES]; POSE_COMPONENTS];
+        for (lane, s) in r.iter_mut().zip(&src_lanes) {
+            *lane = s[b];
+        }
+        let out = relative_lanes(&r, &cur);
+        for (d, lane) in dst_lanes.iter_mut().zip(out) {
+            d[b] = lane;
+        }
+    }
+}
+
+/// [`relative_soa`] compiled for AVX2 (without FMA, so every operation rounds as in the
+/// scalar code).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn relative_soa_avx2(src: &[&[f64]; POSE_COMPONENTS], current: &CameraToWorld, dst: [&mut [f64]; POSE_COMPONENTS]) {
+    relative_soa(src, current, dst)
 }
 
 #[inline]
