@@ -6,7 +6,9 @@
 //! Two runs with the same `(seed, run)` therefore see the same standard-normal draws
 //! even when their estimators, and so their closed-loop trajectories, differ (common
 //! random numbers), and the draws are scaled by each case's sigmas, so cases that differ
-//! only in a noise level share the underlying realisation.
+//! only in a noise level share the underlying realisation. The outlier stream is read only
+//! when outliers are enabled ([`NoiseSource::with_outliers`]): with a zero probability its
+//! numbers cannot change a feature, and the streams are separate, so no other draw moves.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -124,6 +126,8 @@ pub struct NoiseSource {
     outlier: ChaCha8Rng,
     /// Standard-normal per-run bias draw, per screw component.
     pub bias_draw: [f64; 6],
+    /// Whether [`NoiseSource::draw`] reads the outlier stream.
+    outliers: bool,
 }
 
 impl NoiseSource {
@@ -139,19 +143,31 @@ impl NoiseSource {
             odometry: stream(seed, run, PURPOSE_ODOMETRY),
             outlier: stream(seed, run, PURPOSE_OUTLIER),
             bias_draw,
+            outliers: true,
         }
+    }
+
+    /// Whether the outlier stream is drawn (default `true`). Without it,
+    /// [`SampleDraws::outlier`] holds `[1.0, 0.0, 0.0]`, which no probability in `[0, 1]`
+    /// turns into an outlier.
+    pub fn with_outliers(self, enabled: bool) -> Self {
+        NoiseSource { outliers: enabled, ..self }
     }
 
     /// Draws one sample's numbers into `out` (resized to `n_points`).
     pub fn draw(&mut self, n_points: usize, out: &mut SampleDraws) {
         out.pixel.resize(n_points, [0.0; 2]);
-        out.outlier.resize(n_points, [0.0; 3]);
+        out.outlier.resize(n_points, [1.0, 0.0, 0.0]);
         for p in out.pixel.iter_mut() {
             p[0] = self.pixel.sample(StandardNormal);
             p[1] = self.pixel.sample(StandardNormal);
         }
-        for o in out.outlier.iter_mut() {
-            *o = [self.outlier.random(), self.outlier.random(), self.outlier.random()];
+        if self.outliers {
+            for o in out.outlier.iter_mut() {
+                *o = [self.outlier.random(), self.outlier.random(), self.outlier.random()];
+            }
+        } else {
+            out.outlier.fill([1.0, 0.0, 0.0]);
         }
         for c in out.odometry.iter_mut() {
             *c = self.odometry.sample(StandardNormal);
@@ -201,6 +217,27 @@ mod tests {
         assert_eq!(da.pixel, db.pixel);
         assert_eq!(da.odometry, db.odometry);
         assert_ne!(da.pixel, dc.pixel);
+    }
+
+    #[test]
+    fn skipping_the_outlier_stream_leaves_the_other_draws_unchanged() {
+        let mut with = NoiseSource::new(5, 2);
+        let mut without = NoiseSource::new(5, 2).with_outliers(false);
+        let (mut dw, mut dn) = (SampleDraws::default(), SampleDraws::default());
+        for _ in 0..50 {
+            with.draw(3, &mut dw);
+            without.draw(3, &mut dn);
+            assert_eq!(dw.pixel, dn.pixel);
+            assert_eq!(dw.odometry, dn.odometry);
+            assert!(dn.outlier.iter().all(|o| *o == [1.0, 0.0, 0.0]));
+        }
+        assert_eq!(with.bias_draw, without.bias_draw);
+        // No probability in [0, 1] makes the placeholder an outlier.
+        let always = SensorConfig { outlier_probability: 1.0, ..SensorConfig::default() };
+        assert_eq!(
+            corrupt_pixel(&always, Pixel::new(1.0, 2.0), [0.0; 2], dn.outlier[0], [0.0; 4]),
+            Pixel::new(1.0, 2.0)
+        );
     }
 
     #[test]

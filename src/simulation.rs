@@ -317,7 +317,7 @@ pub fn simulate(
     let task_start = sc.task_start_sample();
     let outlier_bounds = camera.bounds(spec.sensors.outlier_half_width);
 
-    let mut noise = NoiseSource::new(spec.seed, spec.run);
+    let mut noise = NoiseSource::new(spec.seed, spec.run).with_outliers(spec.sensors.outlier_probability > 0.0);
     let mut draws = SampleDraws::default();
     let mut true_pose = sc.start_pose();
     let mut odo_pose = true_pose;
