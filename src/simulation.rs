@@ -316,6 +316,9 @@ pub fn simulate(
     let run_duration = sc.run_duration();
     let task_start = sc.task_start_sample();
     let outlier_bounds = camera.bounds(spec.sensors.outlier_half_width);
+    // A feature error whose square is below this is under `divergence_px` whatever the
+    // rounding (hypot is within an ulp of the exact distance), so its hypot is not needed.
+    let clearly_converging_sq = 0.81 * sc.divergence_px * sc.divergence_px;
 
     let mut noise = NoiseSource::new(spec.seed, spec.run).with_outliers(spec.sensors.outlier_probability > 0.0);
     let mut draws = SampleDraws::default();
@@ -421,6 +424,8 @@ pub fn simulate(
 
         // 4. Control.
         control_points.clear();
+        // The largest feature error among the points not clearly under the threshold: the
+        // divergence test below reads it only against `divergence_px`.
         let mut worst_error = 0.0f64;
         for (i, p) in points.iter_mut().enumerate() {
             let Some(cur) = p.current else {
@@ -433,7 +438,10 @@ pub fn simulate(
                 DepthInL::Estimated | DepthInL::Mean => p.held_depth.unwrap_or(goal.depths[i]),
             };
             p.depth_in_l = Some(z);
-            worst_error = worst_error.max(cur.distance(&goal.features[i]));
+            let (dx, dy) = (cur.x - goal.features[i].x, cur.y - goal.features[i].y);
+            if !(dx * dx + dy * dy < clearly_converging_sq) {
+                worst_error = worst_error.max(cur.distance(&goal.features[i]));
+            }
             control_points.push(ControlPoint {
                 s: [cur.x / f_hat, cur.y / f_hat],
                 s_star: [goal.features[i].x / f_hat, goal.features[i].y / f_hat],
