@@ -90,20 +90,7 @@ impl IbvsLaw {
         if points.len() < 3 {
             return ControlOutput { screw: Vector6::zeros(), status: ControlStatus::HeldStill };
         }
-        let mut ltl = SMatrix::<f64, 6, 6>::zeros();
-        let mut lte = Vector6::<f64>::zeros();
-        for p in points {
-            let rows = self.rows(p);
-            let e = [p.s[0] - p.s_star[0], p.s[1] - p.s_star[1]];
-            for (row, ei) in rows.iter().zip(e) {
-                for i in 0..6 {
-                    lte[i] += row[i] * ei;
-                    for j in i..6 {
-                        ltl[(i, j)] += row[i] * row[j];
-                    }
-                }
-            }
-        }
+        let (mut ltl, lte) = self.normal_equations(points);
         for i in 0..6 {
             for j in 0..i {
                 ltl[(i, j)] = ltl[(j, i)];
@@ -145,6 +132,63 @@ impl IbvsLaw {
         ControlOutput { screw, status: ControlStatus::Svd }
     }
 
+    /// The upper triangle of `L^T L` and `L^T e`, summed point by point, row by row.
+    ///
+    /// Row `x` of [`PointFeature::interaction`] is 0 in column 1 and row `y` in column 0,
+    /// so their products are skipped. That is exact for finite rows: a product with 0 is
+    /// `+-0`, and an accumulator that starts at `+0` is never `-0` (a round-to-nearest sum
+    /// is `-0` only when both terms are), so adding `+-0` leaves it unchanged. Points with
+    /// a non-finite row or error take every product, in the same order, as the dense sum.
+    fn normal_equations(&self, points: &[ControlPoint]) -> (SMatrix<f64, 6, 6>, Vector6<f64>) {
+        /// The columns where row `x` (then row `y`) of `L` can be nonzero.
+        const NONZERO: [[usize; 5]; 2] = [[0, 2, 3, 4, 5], [1, 2, 3, 4, 5]];
+        let mut ltl = SMatrix::<f64, 6, 6>::zeros();
+        let mut lte = Vector6::<f64>::zeros();
+        for p in points {
+            let rows = self.rows(p);
+            let e = [p.s[0] - p.s_star[0], p.s[1] - p.s_star[1]];
+            // One sum instead of fourteen tests: it is finite only if every term is (an
+            // overflow to infinity merely sends finite rows the dense way).
+            let sum = rows[0].iter().chain(&rows[1]).fold(e[0] + e[1], |acc, v| acc + v);
+            if !sum.is_finite() {
+                Self::accumulate_dense(&mut ltl, &mut lte, &rows, e);
+                continue;
+            }
+            for ((row, ei), cols) in rows.iter().zip(e).zip(&NONZERO) {
+                for (a, &i) in cols.iter().enumerate() {
+                    lte[i] += row[i] * ei;
+                    for &j in &cols[a..] {
+                        ltl[(i, j)] += row[i] * row[j];
+                    }
+                }
+            }
+        }
+        (ltl, lte)
+    }
+
+    /// [`IbvsLaw::normal_equations`] with every product, zeros included.
+    #[cfg(test)]
+    fn normal_equations_dense(&self, points: &[ControlPoint]) -> (SMatrix<f64, 6, 6>, Vector6<f64>) {
+        let mut ltl = SMatrix::<f64, 6, 6>::zeros();
+        let mut lte = Vector6::<f64>::zeros();
+        for p in points {
+            let e = [p.s[0] - p.s_star[0], p.s[1] - p.s_star[1]];
+            Self::accumulate_dense(&mut ltl, &mut lte, &self.rows(p), e);
+        }
+        (ltl, lte)
+    }
+
+    fn accumulate_dense(ltl: &mut SMatrix<f64, 6, 6>, lte: &mut Vector6<f64>, rows: &[[f64; 6]; 2], e: [f64; 2]) {
+        for (row, ei) in rows.iter().zip(e) {
+            for i in 0..6 {
+                lte[i] += row[i] * ei;
+                for j in i..6 {
+                    ltl[(i, j)] += row[i] * row[j];
+                }
+            }
+        }
+    }
+
     fn rows(&self, p: &ControlPoint) -> [[f64; 6]; 2] {
         let cur = PointFeature::new(p.s[0], p.s[1]).interaction(p.z);
         if !self.mean_interaction {
@@ -182,6 +226,46 @@ mod tests {
             assert_eq!(a.status, ControlStatus::NormalEquations);
             assert!((a.screw - b.screw).norm() < 1e-12 * b.screw.norm().max(1.0));
         }
+    }
+
+    /// Skipping the structural zeros of `L` changes no bit of the normal equations.
+    #[test]
+    fn sparse_normal_equations_are_bit_identical_to_dense() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for trial in 0..200 {
+            let n = 3 + trial % 6;
+            let mut pts: Vec<ControlPoint> = (0..n)
+                .map(|_| ControlPoint {
+                    s: [uniform(), uniform()],
+                    s_star: [uniform(), uniform()],
+                    z: 0.2 + 4.0 * (uniform() + 0.5),
+                    z_star: 0.2 + 4.0 * (uniform() + 0.5),
+                })
+                .collect();
+            if trial % 5 == 0 {
+                // Exact zeros in the features and errors.
+                pts[0].s = [0.0, -0.0];
+                pts[1].s_star = pts[1].s;
+            }
+            for mean in [false, true] {
+                let law = IbvsLaw { gain: 0.5, mean_interaction: mean };
+                let (a, ea) = law.normal_equations(&pts);
+                let (b, eb) = law.normal_equations_dense(&pts);
+                assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits()), "{trial} {mean}");
+                assert!(ea.iter().zip(eb.iter()).all(|(x, y)| x.to_bits() == y.to_bits()), "{trial} {mean}");
+            }
+        }
+        // A point at zero depth: every product is kept, as the dense sum does.
+        let mut pts = square(2.0, 0.05);
+        pts[2].z = 0.0;
+        let law = IbvsLaw { gain: 0.5, mean_interaction: false };
+        let (a, _) = law.normal_equations(&pts);
+        let (b, _) = law.normal_equations_dense(&pts);
+        assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan())));
     }
 
     #[test]
