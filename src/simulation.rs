@@ -439,7 +439,8 @@ pub fn simulate(
             };
             p.depth_in_l = Some(z);
             let (dx, dy) = (cur.x - goal.features[i].x, cur.y - goal.features[i].y);
-            if !(dx * dx + dy * dy < clearly_converging_sq) {
+            let clearly_under = dx * dx + dy * dy < clearly_converging_sq;
+            if !clearly_under {
                 worst_error = worst_error.max(cur.distance(&goal.features[i]));
             }
             control_points.push(ControlPoint {
