@@ -43,8 +43,10 @@
 //! **Failure modes.** Fewer than `n_pc` frames: [`NoEstimate::TooFewFrames`]. The shared
 //! [`DegeneracyRule`] (its excitation floor, and its noise-aware test taken at the point's
 //! desired depth `Z*`, [`DegeneracyRule::judge_at`]) depends on the window only, so it is
-//! applied before solving: [`NoEstimate::DegenerateMotion`], counted in
-//! `rejected_degenerate`; its depth range is applied to the solution:
+//! applied before solving (the solver's [`DegeneracyGate`], so a degenerate window neither
+//! runs nor moves the warm start): [`NoEstimate::DegenerateMotion`], counted in
+//! `rejected_degenerate`; its depth range is applied to the solution by the windowed driver
+//! ([`crate::windowed`]):
 //! [`NoEstimate::Rejected`]. A solve that fails (normal matrix not positive definite, the
 //! point on a past camera's image plane at the start), stalls, stops at `max_iters`
 //! without meeting its tolerance (counted in `solver_max_iterations`) or ends non-finite
@@ -80,15 +82,14 @@
 
 use nalgebra::{SMatrix, SVector, Vector1, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use vsloss_core::estimator::{
-    DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
-};
-use vsloss_core::window::{FrameWindow, RelativeFrame};
+use vsloss_core::estimator::{EstimatorContext, EstimatorStats, NoEstimate};
+use vsloss_core::window::RelativeFrame;
 use vsloss_core::Pixel;
 
-use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
+use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
 use crate::lsq::lm::{DenseLm, LevenbergMarquardt, LmConfig, ResidualBlocks, RobustKernel, Termination};
-use crate::EstimatorError;
+use crate::windowed::{Candidate, DegeneracyGate, SliceSolve, Sliced, Windowed};
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "argmin-ls";
@@ -139,6 +140,21 @@ impl Default for ArgminLsConfig {
             kernel: RobustKernel::Squared,
             degeneracy: DegeneracyRule::default(),
         }
+    }
+}
+
+impl EstimatorParams for ArgminLsConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "Gauss-Newton (argmin) on criterion (19) or on the multi-view reprojection error";
+    type Estimator = ArgminLs;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        ArgminLsConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<ArgminLs, EstimatorError> {
+        ArgminLs::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
     }
 }
 
@@ -195,20 +211,23 @@ impl ArgminLsConfig {
     }
 }
 
-/// Running state of the estimator.
+/// The Levenberg-Marquardt solves run by the windowed driver.
+pub type ArgminLs = Windowed<Sliced<ArgminSolve>>;
+
+/// The per-point solve and its running state.
 #[derive(Debug, Clone)]
-pub struct ArgminLs {
+pub struct ArgminSolve {
     config: ArgminLsConfig,
     focal: f64,
     pixel_sigma: f64,
-    window: FrameWindow,
-    /// Per point: the depth the degeneracy test is scaled by (`Z*`).
-    reference_depths: Vec<f64>,
-    /// Per point: the last valid inverse depth, else `None` (eq19 then starts from
+    /// Judges the window before a solve runs.
+    gate: DegeneracyGate,
+    /// Per point: the last accepted inverse depth, else `None` (eq19 then starts from
     /// `1 / Z*`, reprojection from the `exact-ls` solution).
     start_inverse_depth: Vec<Option<f64>>,
     /// eq19's residuals `offset + slope u`, per past frame (reused storage).
     eq19: Vec<(Vector2<f64>, Vector2<f64>)>,
+    /// Iterations and convergence counts.
     stats: EstimatorStats,
 }
 
@@ -354,92 +373,62 @@ fn solve_reprojection(
 }
 
 impl ArgminLs {
-    /// Builds the estimator; the configuration is validated here, once.
+    /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: ArgminLsConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
         config.validate()?;
-        Ok(ArgminLs {
+        let solve = ArgminSolve {
             config,
             focal: ctx.focal,
             pixel_sigma: ctx.pixel_sigma,
-            window: FrameWindow::new(ctx.n_points, config.n_pc),
-            reference_depths: reference_depths(ctx),
+            gate: DegeneracyGate::new(NAME, config.degeneracy, ctx)?,
             start_inverse_depth: vec![None; ctx.n_points],
             eq19: Vec::with_capacity(config.n_pc),
             stats: EstimatorStats::default(),
-        })
+        };
+        Windowed::with_solver(Sliced::new(solve, config.n_pc), config.n_pc, config.degeneracy, ctx)
     }
 
     /// The configuration.
     pub fn config(&self) -> &ArgminLsConfig {
-        &self.config
+        &self.solver().inner().config
     }
 }
 
-impl DepthEstimator for ArgminLs {
-    fn name(&self) -> &str {
-        NAME
-    }
+impl SliceSolve for ArgminSolve {
+    const NAME: &'static str = NAME;
 
-    fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let ArgminLs { config, focal, pixel_sigma, window, reference_depths, start_inverse_depth, eq19, stats } = self;
-        let (f, sigma, n_pc, rule) = (*focal, *pixel_sigma, config.n_pc, config.degeneracy);
-        window.update_relative(obs.odometry);
-        for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
-            };
-            let frames = window.relative(i);
-            if frames.len() < n_pc {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
+    /// The window judged first, then the selected criterion.
+    fn solve(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate> {
+        let ArgminSolve { config, focal, pixel_sigma, gate, start_inverse_depth, eq19, stats } = self;
+        let (f, sigma) = (*focal, *pixel_sigma);
+        let (u_ls, window_excitation) = crate::exact_ls::solve_inverse_depth_with_excitation(frames, f, now);
+        let excitation = window_excitation.effective();
+        gate.judge_window(point, excitation)?;
+        let previous = start_inverse_depth[point];
+        let (u, var_u) = match config.criterion {
+            Criterion::Eq19 => {
+                let u0 = previous.unwrap_or(1.0 / gate.reference_depth(point));
+                solve_eq19(config, f, sigma, frames, now, u0, eq19, stats)
             }
-            stats.attempts += 1;
-            let frames = &frames[..n_pc];
-            let (u_ls, window_excitation) = crate::exact_ls::solve_inverse_depth_with_excitation(frames, f, *now);
-            let excitation = window_excitation.effective();
-            let previous = start_inverse_depth.get(i).copied().flatten();
-            let reference = reference_depths.get(i).copied().unwrap_or(1.0);
-            // The degeneracy test does not depend on the candidate: it is applied before
-            // any solve (with the smallest accepted depth as candidate, the range passes).
-            let judged = rule
-                .judge_at(rule.min_depth, excitation, sigma, reference)
-                .and_then(|_| match config.criterion {
-                    Criterion::Eq19 => {
-                        let u0 = previous.unwrap_or(1.0 / reference);
-                        solve_eq19(config, f, sigma, frames, *now, u0, eq19, stats)
-                    }
-                    Criterion::Reprojection => {
-                        // Warm start: the previous sample's solution, else the closed form.
-                        let u0 = previous.unwrap_or(u_ls);
-                        solve_reprojection(config, f, sigma, frames, *now, u0, stats)
-                    }
-                })
-                .and_then(|(u, var_u)| {
-                    let z = 1.0 / u;
-                    if !z.is_finite() {
-                        return Err(NoEstimate::SolverFailure);
-                    }
-                    rule.judge_at(z, excitation, sigma, reference).map(|z| (z, z.powi(4) * var_u))
-                });
-            *slot = match judged {
-                Ok((z, var)) => {
-                    if let Some(s) = start_inverse_depth.get_mut(i) {
-                        *s = Some(1.0 / z);
-                    }
-                    DepthEstimate::Valid { depth: z, variance: Some(var).filter(|v| v.is_finite()) }
-                }
-                Err(why) => {
-                    stats.count_rejection(why);
-                    DepthEstimate::Missing(why)
-                }
-            };
+            Criterion::Reprojection => {
+                // Warm start: the previous sample's solution, else the closed form.
+                let u0 = previous.unwrap_or(u_ls);
+                solve_reprojection(config, f, sigma, frames, now, u0, stats)
+            }
+        }?;
+        let z = 1.0 / u;
+        if !z.is_finite() {
+            return Err(NoEstimate::SolverFailure);
         }
-        window.push(obs.sample, obs.odometry, obs.features);
+        Ok(Candidate { depth: z, excitation, variance: Some(z.powi(4) * var_u).filter(|v| v.is_finite()) })
     }
 
-    fn stats(&self) -> EstimatorStats {
+    fn solver_stats(&self) -> EstimatorStats {
         self.stats
+    }
+
+    fn accepted(&mut self, point: usize, depth: f64) {
+        self.start_inverse_depth[point] = Some(1.0 / depth);
     }
 }
 
@@ -451,6 +440,7 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};
+    use vsloss_core::{DepthEstimate, DepthEstimator, Observation};
 
     use vsloss_core::CameraToWorld;
 
@@ -557,6 +547,27 @@ mod tests {
             pixel_sigma: sigma,
             odometry_sigma: odo,
             desired_depths: vec![1.0; 4],
+        }
+    }
+
+    /// The solver's gate judges the window before any iteration: with an excitation floor
+    /// no window meets, every solve is a degenerate-motion rejection and no iteration runs
+    /// (the warm starts stay cold).
+    #[test]
+    fn a_degenerate_window_runs_no_solve() {
+        let (camera, track) = vsloss_core::synthetic::demo_track(12);
+        let ctx = crate::test_support::demo_context(camera.focal);
+        let degeneracy = DegeneracyRule { min_excitation: 1e12, ..DegeneracyRule::default() };
+        for criterion in [Criterion::Eq19, Criterion::Reprojection] {
+            let config = ArgminLsConfig { n_pc: 5, criterion, degeneracy, ..Default::default() };
+            let mut est = ArgminLs::new(config, &ctx).unwrap();
+            let out = crate::test_support::feed(&mut est, &track);
+            assert!(out.iter().all(|e| *e == DepthEstimate::Missing(NoEstimate::DegenerateMotion)));
+            let stats = est.stats();
+            // Samples 5..=11 have full windows: 7 solves per point.
+            assert_eq!((stats.attempts, stats.rejected_degenerate, stats.rejected_other), (28, 28, 0));
+            assert_eq!((stats.iterations, stats.solver_converged, stats.solver_max_iterations), (0, 0, 0));
+            assert!(est.last_candidate().iter().all(Option::is_none));
         }
     }
 

@@ -41,6 +41,19 @@
 //! returns `f` once one update has estimated it, so that the driver uses it in the
 //! predictor during losses.
 //!
+//! **Why it is not on the windowed driver.** [`crate::windowed::Windowed`] runs one solve
+//! per point and judges each point's candidate before it moves to the next. Here the
+//! unknowns of all points are coupled through the shared `f`: the points must first be
+//! admitted and gated one by one (the gate uses the `exact-ls` excitation at the current
+//! `f`), then solved together in one arrowhead system, then judged one by one at the
+//! refined `f` (the excitation is recomputed when `f` moved) and with the extra bound-pinning
+//! rejection; the point blocks also read their frames from the window inside every
+//! linearisation. A per-point [`crate::windowed::WindowSolve`] can express none of the three
+//! phases, so this file keeps its loop over the points but takes the driver's pieces for
+//! each step of it: [`crate::windowed::admit`] (not measured, too few frames, the attempt
+//! count), [`crate::windowed::DegeneracyGate`] (the rule at the point's `Z*`) and
+//! [`crate::windowed::reject`] (counting a rejection under its reason).
+//!
 //! **Reference.** Durand Petiteville, Durola, Cadenat, Courdesses, "Management of visual
 //! signal loss during image based visual servoing": the projection of eq. 4, the transforms
 //! of eq. 6, the predictor of eqs. 8-10 (here used backwards, from `t` to `t_j`), the
@@ -111,7 +124,8 @@ use crate::affine::{validate_window, DegeneracyRule};
 use crate::exact_ls::solve_inverse_depth_with_excitation;
 use crate::lsq::lm::{LevenbergMarquardt, LmConfig, LmProblem, RobustKernel};
 use crate::lsq::schur::Arrowhead;
-use crate::EstimatorError;
+use crate::windowed::{admit, reject, DegeneracyGate};
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 pub use crate::lsq::lm::Termination;
 
@@ -181,6 +195,21 @@ impl Default for FocalRefinementConfig {
             cauchy_scale: 0.0,
             degeneracy: DegeneracyRule::default(),
         }
+    }
+}
+
+impl EstimatorParams for FocalRefinementConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "joint focal length and depths over the window (LM, Schur complement on f)";
+    type Estimator = FocalRefinement;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        FocalRefinementConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<FocalRefinement, EstimatorError> {
+        FocalRefinement::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
     }
 }
 
@@ -323,7 +352,8 @@ pub struct FocalRefinement {
     config: FocalRefinementConfig,
     f_hat: f64,
     pixel_sigma: f64,
-    reference_depths: Vec<f64>,
+    /// The degeneracy rule at each point's `Z*`, the windowed driver's.
+    gate: DegeneracyGate,
     /// The current focal length, px: `f_hat` until `f` is first observable.
     focal: f64,
     refined: bool,
@@ -342,12 +372,11 @@ impl FocalRefinement {
     /// Builds the estimator; the configuration is validated here, once.
     pub fn new(config: FocalRefinementConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
         config.validate()?;
-        crate::validate_context(NAME, ctx)?;
         Ok(FocalRefinement {
             config,
             f_hat: ctx.focal,
             pixel_sigma: ctx.pixel_sigma,
-            reference_depths: crate::affine::reference_depths(ctx),
+            gate: DegeneracyGate::new(NAME, config.degeneracy, ctx)?,
             focal: ctx.focal,
             refined: false,
             prior: FocalPrior::default(),
@@ -548,37 +577,32 @@ impl DepthEstimator for FocalRefinement {
         self.window.update_relative(obs.odometry);
         self.active.clear();
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
+            let now = match admit(&mut self.stats, *feature, self.window.len(i), n_pc) {
+                Ok(now) => now,
+                Err(why) => {
+                    *slot = DepthEstimate::Missing(why);
+                    continue;
+                }
             };
             let frames = self.window.relative(i);
-            if frames.len() < n_pc {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
-            }
-            self.stats.attempts += 1;
             // The exact-ls inverse depth at the current f, inside the bounds, judges the
             // window; the solve starts from the point's previous solution if it has one.
-            let (u, excitation) = solve_inverse_depth_with_excitation(&frames[..n_pc], self.focal, *now);
+            let (u, excitation) = solve_inverse_depth_with_excitation(&frames[..n_pc], self.focal, now);
             let rho = if u.is_finite() { u.clamp(rho_lo, rho_hi) } else { rho_lo };
             let start = self.previous_rho[i].unwrap_or(rho);
-            match rule.judge_at(1.0 / rho, excitation.effective(), self.pixel_sigma, self.reference_depths[i]) {
+            match self.gate.judge(i, 1.0 / rho, excitation.effective()) {
                 Ok(_) => {
                     // Provisional; overwritten after the solve.
                     *slot = DepthEstimate::Missing(NoEstimate::SolverFailure);
                     self.active.push(ActivePoint {
                         index: i,
-                        measured: *now,
+                        measured: now,
                         params: [now.x, now.y, start],
                         trial: [now.x, now.y, start],
                         excitation: excitation.effective(),
                     });
                 }
-                Err(why) => {
-                    self.stats.count_rejection(why);
-                    *slot = DepthEstimate::Missing(why);
-                }
+                Err(why) => *slot = reject(&mut self.stats, why),
             }
         }
         if self.active.is_empty() {
@@ -595,16 +619,14 @@ impl DepthEstimator for FocalRefinement {
             for pt in &self.active {
                 let slot = &mut out[pt.index];
                 if failed {
-                    self.stats.rejected_other += 1;
-                    *slot = DepthEstimate::Missing(NoEstimate::SolverFailure);
+                    *slot = reject(&mut self.stats, NoEstimate::SolverFailure);
                     continue;
                 }
                 // A depth pinned at a bound of the projection is not a minimiser: the
                 // unconstrained optimum lies outside the accepted range.
                 let rho = pt.params[2];
                 if rho <= rho_lo * (1.0 + 1e-9) || rho >= rho_hi * (1.0 - 1e-9) {
-                    self.stats.count_rejection(NoEstimate::Rejected);
-                    *slot = DepthEstimate::Missing(NoEstimate::Rejected);
+                    *slot = reject(&mut self.stats, NoEstimate::Rejected);
                     continue;
                 }
                 let z = 1.0 / rho;
@@ -615,15 +637,12 @@ impl DepthEstimator for FocalRefinement {
                 } else {
                     pt.excitation
                 };
-                *slot = match rule.judge_at(z, excitation, self.pixel_sigma, self.reference_depths[pt.index]) {
+                *slot = match self.gate.judge(pt.index, z, excitation) {
                     Ok(z) => {
                         self.previous_rho[pt.index] = Some(rho);
                         DepthEstimate::Valid { depth: z, variance: self.variances[pt.index] }
                     }
-                    Err(why) => {
-                        self.stats.count_rejection(why);
-                        DepthEstimate::Missing(why)
-                    }
+                    Err(why) => reject(&mut self.stats, why),
                 };
             }
             self.last = report;

@@ -252,53 +252,6 @@ pub fn window_params(
     serde::de::value::MapDeserializer::new([("n_pc", n_pc)].into_iter())
 }
 
-// The three estimators below keep their own files (another work item moves them onto the
-// windowed driver); their registration glue lives here until then.
-impl EstimatorParams for crate::argmin_ls::ArgminLsConfig {
-    const NAME: &'static str = crate::argmin_ls::NAME;
-    const SUMMARY: &'static str = "Gauss-Newton (argmin) on criterion (19) or on the multi-view reprojection error";
-    type Estimator = crate::argmin_ls::ArgminLs;
-    fn validate(&self) -> Result<(), EstimatorError> {
-        crate::argmin_ls::ArgminLsConfig::validate(self)
-    }
-    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::argmin_ls::ArgminLs::new(params.clone().into_inner(), ctx)
-    }
-    fn window_size(&self) -> Option<usize> {
-        Some(self.n_pc)
-    }
-}
-
-impl EstimatorParams for crate::robust_huber::RobustHuberConfig {
-    const NAME: &'static str = crate::robust_huber::NAME;
-    const SUMMARY: &'static str = "Huber loss on criterion (19) in 1/z, a QP solved by clarabel, for outliers";
-    type Estimator = crate::robust_huber::RobustHuber;
-    fn validate(&self) -> Result<(), EstimatorError> {
-        crate::robust_huber::RobustHuberConfig::validate(self)
-    }
-    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::robust_huber::RobustHuber::new(params.clone().into_inner(), ctx)
-    }
-    fn window_size(&self) -> Option<usize> {
-        Some(self.n_pc)
-    }
-}
-
-impl EstimatorParams for crate::focal_refinement::FocalRefinementConfig {
-    const NAME: &'static str = crate::focal_refinement::NAME;
-    const SUMMARY: &'static str = "joint focal length and depths over the window (LM, Schur complement on f)";
-    type Estimator = crate::focal_refinement::FocalRefinement;
-    fn validate(&self) -> Result<(), EstimatorError> {
-        crate::focal_refinement::FocalRefinementConfig::validate(self)
-    }
-    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<Self::Estimator, EstimatorError> {
-        crate::focal_refinement::FocalRefinement::new(params.clone().into_inner(), ctx)
-    }
-    fn window_size(&self) -> Option<usize> {
-        Some(self.n_pc)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -93,15 +93,14 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use serde::{Deserialize, Serialize};
-use vsloss_core::estimator::{
-    DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
-};
-use vsloss_core::window::{FrameWindow, RelativeFrame};
+use vsloss_core::estimator::{EstimatorContext, EstimatorStats, NoEstimate};
+use vsloss_core::window::RelativeFrame;
 use vsloss_core::Pixel;
 
-use crate::affine::{affine_terms, reference_depths, validate_window, DegeneracyRule, Excitation};
+use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
 use crate::lsq::huber::{certified_step, Huber1d};
-use crate::EstimatorError;
+use crate::windowed::{Candidate, DegeneracyGate, SliceSolve, Sliced, Windowed};
+use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
 pub const NAME: &str = "robust-huber";
@@ -152,6 +151,21 @@ impl Default for RobustHuberConfig {
     }
 }
 
+impl EstimatorParams for RobustHuberConfig {
+    const NAME: &'static str = NAME;
+    const SUMMARY: &'static str = "Huber loss on criterion (19) in 1/z, solved exactly (or by clarabel), for outliers";
+    type Estimator = RobustHuber;
+    fn validate(&self) -> Result<(), EstimatorError> {
+        RobustHuberConfig::validate(self)
+    }
+    fn build(params: &Checked<Self>, ctx: &EstimatorContext) -> Result<RobustHuber, EstimatorError> {
+        RobustHuber::new(**params, ctx)
+    }
+    fn window_size(&self) -> Option<usize> {
+        Some(self.n_pc)
+    }
+}
+
 impl RobustHuberConfig {
     /// Range checks.
     pub fn validate(&self) -> Result<(), EstimatorError> {
@@ -177,16 +191,19 @@ impl RobustHuberConfig {
     }
 }
 
-/// Running state of the Huber estimator.
+/// The Huber estimator run by the windowed driver.
+pub type RobustHuber = Windowed<Sliced<HuberSolve>>;
+
+/// The per-point solve and its running state.
 #[derive(Debug, Clone)]
-pub struct RobustHuber {
+pub struct HuberSolve {
     setup: Setup,
-    /// Per point: the depth the degeneracy test is scaled by (`Z*`).
-    reference_depths: Vec<f64>,
-    window: FrameWindow,
+    /// Judges the window before a robust solve runs.
+    gate: DegeneracyGate,
     scratch: Scratch,
     /// Per point: the last robust solution `u`, the warm start of the next exact solve.
     previous: Vec<Option<f64>>,
+    /// Iterations and convergence counts.
     stats: EstimatorStats,
 }
 
@@ -264,13 +281,12 @@ fn huber_qp(b: &[f64], c: &[f64], delta: f64, max_iters: u32) -> Option<(f64, u3
 }
 
 impl RobustHuber {
-    /// Builds the estimator; the configuration is validated here, once.
+    /// Builds the estimator; the configuration and the context are validated here, once.
     pub fn new(config: RobustHuberConfig, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
         config.validate()?;
-        Ok(RobustHuber {
+        let solve = HuberSolve {
             setup: Setup { config, focal: ctx.focal, pixel_sigma: ctx.pixel_sigma },
-            reference_depths: reference_depths(ctx),
-            window: FrameWindow::new(ctx.n_points, config.n_pc),
+            gate: DegeneracyGate::new(NAME, config.degeneracy, ctx)?,
             scratch: Scratch {
                 b: Vec::with_capacity(2 * config.n_pc),
                 c: Vec::with_capacity(2 * config.n_pc),
@@ -278,12 +294,13 @@ impl RobustHuber {
             },
             previous: vec![None; ctx.n_points],
             stats: EstimatorStats::default(),
-        })
+        };
+        Windowed::with_solver(Sliced::new(solve, config.n_pc), config.n_pc, config.degeneracy, ctx)
     }
 
     /// The configuration.
     pub fn config(&self) -> &RobustHuberConfig {
-        &self.setup.config
+        &self.solver().inner().setup.config
     }
 }
 
@@ -305,19 +322,21 @@ struct Scratch {
     huber: Huber1d,
 }
 
-/// One point, warm-started from `previous` (the point's last robust `u`): `(z, var(z))`
-/// or why not; `previous` is updated when a robust solve ran.
+/// One point over `frames`, warm-started from `previous` (the point's last robust `u`):
+/// the candidate (the driver applies the depth range) or why not; `previous` is updated
+/// when a robust solve ran.
+#[allow(clippy::too_many_arguments)]
 fn estimate_point(
     setup: &Setup,
+    gate: &DegeneracyGate,
     scratch: &mut Scratch,
     stats: &mut EstimatorStats,
     frames: &[RelativeFrame],
     now: Pixel,
-    reference: f64,
+    point: usize,
     previous: &mut Option<f64>,
-) -> Result<(f64, f64), NoEstimate> {
+) -> Result<Candidate, NoEstimate> {
     let (cfg, f, sigma) = (&setup.config, setup.focal, setup.pixel_sigma);
-    let rule = &cfg.degeneracy;
     scratch.b.clear();
     scratch.c.clear();
     for frame in frames {
@@ -336,15 +355,15 @@ fn estimate_point(
     let excitation = window.effective();
     // The degeneracy test does not depend on the candidate: it is applied before the QP
     // (with the smallest accepted depth as candidate, the range passes).
-    rule.judge_at(rule.min_depth, excitation, sigma, reference)?;
+    gate.judge_window(point, excitation)?;
     // When the least-squares solution leaves every residual in the quadratic regime it is
     // the Huber minimiser too (the Huber objective is convex and coincides with half the
     // squares there), so the QP is only needed when some residual exceeds `delta`.
     let sbb: f64 = b.iter().map(|v| v * v).sum();
     let u_ls = b.iter().zip(c).map(|(bi, ci)| bi * ci).sum::<f64>() / sbb;
     if u_ls.is_finite() && b.iter().zip(c).all(|(bi, ci)| (bi * u_ls - ci).abs() <= cfg.delta) {
-        let z = rule.judge_at(1.0 / u_ls, excitation, sigma, reference)?;
-        return Ok((z, z.powi(4) * (sigma / excitation).powi(2)));
+        let z = 1.0 / u_ls;
+        return Ok(candidate(z, excitation, z.powi(4) * (sigma / excitation).powi(2)));
     }
     let u = match cfg.solver {
         HuberSolver::Exact => {
@@ -392,53 +411,24 @@ fn estimate_point(
     if !z.is_finite() {
         return Err(NoEstimate::SolverFailure);
     }
-    let z = rule.judge_at(z, excitation, sigma, reference)?;
     // The residuals in the linear regime carry no information on `u`: the variance is that
     // of the least squares over the quadratic set.
-    let var = z.powi(4) * 2.0 * sigma * sigma / sbb_quadratic;
-    Ok((z, var))
+    Ok(candidate(z, excitation, z.powi(4) * 2.0 * sigma * sigma / sbb_quadratic))
 }
 
-impl DepthEstimator for RobustHuber {
-    fn name(&self) -> &str {
-        NAME
+fn candidate(depth: f64, excitation: f64, variance: f64) -> Candidate {
+    Candidate { depth, excitation, variance: Some(variance).filter(|v| v.is_finite()) }
+}
+
+impl SliceSolve for HuberSolve {
+    const NAME: &'static str = NAME;
+
+    fn solve(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate> {
+        let HuberSolve { setup, gate, scratch, previous, stats } = self;
+        estimate_point(setup, gate, scratch, stats, frames, now, point, &mut previous[point])
     }
 
-    fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        let RobustHuber { setup, reference_depths, window, scratch, previous, stats } = self;
-        let n_pc = setup.config.n_pc;
-        window.update_relative(obs.odometry);
-        for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
-            };
-            let frames = window.relative(i);
-            if frames.len() < n_pc {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
-            }
-            stats.attempts += 1;
-            *slot = match estimate_point(
-                setup,
-                scratch,
-                stats,
-                &frames[..n_pc],
-                *now,
-                reference_depths.get(i).copied().unwrap_or(1.0),
-                &mut previous[i],
-            ) {
-                Ok((z, var)) => DepthEstimate::Valid { depth: z, variance: Some(var).filter(|v| v.is_finite()) },
-                Err(why) => {
-                    stats.count_rejection(why);
-                    DepthEstimate::Missing(why)
-                }
-            };
-        }
-        window.push(obs.sample, obs.odometry, obs.features);
-    }
-
-    fn stats(&self) -> EstimatorStats {
+    fn solver_stats(&self) -> EstimatorStats {
         self.stats
     }
 }
@@ -448,6 +438,7 @@ mod tests {
     use super::*;
     use crate::test_support::record;
 
+    use vsloss_core::{DepthEstimate, DepthEstimator, Observation};
     use vsloss_core::{DepthInL, LossSchedule, RunSpec, Scenario, SensorConfig};
 
     use crate::exact_ls::{ExactLs, ExactLsConfig};

@@ -12,8 +12,9 @@
 //!    measurement, [`NoEstimate::TooFewFrames`] until its window holds `n_pc` frames;
 //! 3. counting: every solve is an [`EstimatorStats::attempts`]; a rejection is counted
 //!    under its reason;
-//! 4. the degeneracy rule ([`DegeneracyRule::judge_at`], at the point's desired depth
-//!    `Z*`) on the solve's depth and effective excitation;
+//! 4. the degeneracy rule ([`DegeneracyGate`]: [`DegeneracyRule::judge_at`] at the point's
+//!    desired depth `Z*`) on the solve's depth and effective excitation; an accepted depth
+//!    is handed back to the solve ([`WindowSolve::accepted`]);
 //! 5. the dispatch: when the point's frames are the last `n_pc` shared frames (the usual
 //!    case: no occlusion inside the window), [`WindowSolve::solve_aligned`] gets them as
 //!    aligned columns and runs compiled for AVX2 where the CPU has it; otherwise
@@ -35,10 +36,23 @@
 //! solve produced before the degeneracy rule judged it, so a figure can show what a
 //! rejected estimate would have been.
 //!
-//! **Adopting it.** An iterative estimator (argmin-ls, robust-huber, focal-refinement)
-//! fits as well: its solve may run its solver in either function (the aligned one can
-//! build its residuals from the columns), report [`NoEstimate::SolverFailure`] from
-//! either, and add its iteration counts through [`WindowSolve::solver_stats`].
+//! **Adopting it.** An iterative estimator fits too: argmin-ls and robust-huber run on the
+//! driver. Their solve builds
+//! its residuals from a slice of frames ([`SliceSolve`], run by [`Sliced`], which collects
+//! either view into one buffer, newest first, the same bits from both paths), keeps its warm starts and scratch per
+//! point in itself, reports [`NoEstimate::SolverFailure`], adds its
+//! iteration counts through [`WindowSolve::solver_stats`] and hears which depths the rule
+//! accepted through [`WindowSolve::accepted`]. A solve that should not run on a degenerate
+//! window (its warm start and counters would change, or it would fail where the window is
+//! the reason) judges the window first with its own [`DegeneracyGate`], the type the driver
+//! judges with, built from the same rule and context.
+//!
+//! **What does not fit.** focal-refinement solves every point of a sample jointly (one
+//! shared focal length, one arrowhead system): it gates all points first, solves them
+//! together, then judges each at the refined `f`, three phases a per-point solve cannot
+//! express (its module doc says why in full). It keeps its own loop over the points and
+//! uses the driver's pieces for each step: [`admit`] for the answers without a solve and
+//! the attempt count, a [`DegeneracyGate`] for the rule and [`reject`] for the counting.
 
 use vsloss_core::estimator::{
     DepthEstimate, DepthEstimator, EstimatorContext, EstimatorStats, NoEstimate, Observation,
@@ -48,6 +62,73 @@ use vsloss_core::Pixel;
 
 use crate::affine::{validate_window, DegeneracyRule};
 use crate::EstimatorError;
+
+/// The degeneracy rule of one estimator with what it is judged at: the run's nominal pixel
+/// noise and each point's desired depth `Z*` ([`DegeneracyRule::judge_at`]).
+#[derive(Debug, Clone)]
+pub struct DegeneracyGate {
+    rule: DegeneracyRule,
+    pixel_sigma: f64,
+    reference_depths: Vec<f64>,
+}
+
+impl DegeneracyGate {
+    /// The gate of `rule` in `ctx`; checks the rule, and the context
+    /// ([`crate::validate_context`]).
+    pub fn new(name: &str, rule: DegeneracyRule, ctx: &EstimatorContext) -> Result<Self, EstimatorError> {
+        rule.validate(name)?;
+        crate::validate_context(name, ctx)?;
+        Ok(DegeneracyGate { rule, pixel_sigma: ctx.pixel_sigma, reference_depths: ctx.desired_depths.clone() })
+    }
+
+    /// The rule.
+    pub fn rule(&self) -> &DegeneracyRule {
+        &self.rule
+    }
+
+    /// The desired depth `Z*` of `point`, m, the noise-aware test's scale.
+    pub fn reference_depth(&self, point: usize) -> f64 {
+        self.reference_depths[point]
+    }
+
+    /// Judges `depth` of `point` found over a window of effective excitation `excitation`.
+    #[inline]
+    pub fn judge(&self, point: usize, depth: f64, excitation: f64) -> Result<f64, NoEstimate> {
+        self.rule.judge_at(depth, excitation, self.pixel_sigma, self.reference_depths[point])
+    }
+
+    /// Judges the window alone, before any depth ([`NoEstimate::DegenerateMotion`] or
+    /// `Ok`): the rule's excitation tests do not depend on the candidate.
+    #[inline]
+    pub fn judge_window(&self, point: usize, excitation: f64) -> Result<(), NoEstimate> {
+        self.judge(point, self.rule.min_depth, excitation).map(|_| ())
+    }
+}
+
+/// The answers without a solve: the point's current feature, or
+/// [`NoEstimate::NotMeasured`], or [`NoEstimate::TooFewFrames`] while its window holds fewer
+/// than `min_frames` frames; an admitted point is counted as an attempt.
+#[inline]
+pub fn admit(
+    stats: &mut EstimatorStats,
+    feature: Option<Pixel>,
+    held: usize,
+    min_frames: usize,
+) -> Result<Pixel, NoEstimate> {
+    let now = feature.ok_or(NoEstimate::NotMeasured)?;
+    if held < min_frames {
+        return Err(NoEstimate::TooFewFrames);
+    }
+    stats.attempts += 1;
+    Ok(now)
+}
+
+/// A solved point's rejection, counted under its reason.
+#[inline]
+pub fn reject(stats: &mut EstimatorStats, why: NoEstimate) -> DepthEstimate {
+    stats.count_rejection(why);
+    DepthEstimate::Missing(why)
+}
 
 /// What one solve found for one point, before the degeneracy rule judges it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,6 +164,91 @@ pub trait WindowSolve: Send {
     fn solver_stats(&self) -> EstimatorStats {
         EstimatorStats::default()
     }
+
+    /// The degeneracy rule accepted `depth` for `point` (a warm start for its next solve).
+    fn accepted(&mut self, _point: usize, _depth: f64) {}
+}
+
+/// The aligned columns as frames, newest first (the order of
+/// [`FrameWindow::relative_to`], and its bits), into `out`; `sample` is not kept (0).
+pub fn collect_frames(frames: &AlignedFrames<'_>, out: &mut Vec<RelativeFrame>) {
+    let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation;
+    out.clear();
+    out.extend((0..frames.len()).rev().map(|j| RelativeFrame {
+        sample: 0,
+        rotation: nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]),
+        t: nalgebra::Vector3::new(frames.t[0][j], frames.t[1][j], frames.t[2][j]),
+        pixel: Pixel::new(frames.x[j], frames.y[j]),
+    }));
+}
+
+/// A per-point solve over the point's frames as one slice, newest first: an iterative
+/// solve that builds its residuals frame by frame and gains nothing from aligned columns.
+/// [`Sliced`] runs it on the driver.
+pub trait SliceSolve: Send {
+    /// The registered name.
+    const NAME: &'static str;
+
+    /// Solves for `point` over `frames` (newest first, `sample` not kept), `now` the
+    /// current measured feature, px.
+    fn solve(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate>;
+
+    /// As [`WindowSolve::solver_stats`].
+    fn solver_stats(&self) -> EstimatorStats {
+        EstimatorStats::default()
+    }
+
+    /// As [`WindowSolve::accepted`].
+    fn accepted(&mut self, _point: usize, _depth: f64) {}
+}
+
+/// A [`SliceSolve`] as a [`WindowSolve`]: either view of the window is collected into one
+/// reused buffer of frames ([`collect_frames`] for the aligned one), the same frames bit
+/// for bit.
+#[derive(Debug, Clone)]
+pub struct Sliced<S> {
+    solve: S,
+    frames: Vec<RelativeFrame>,
+}
+
+impl<S> Sliced<S> {
+    /// `solve`, with room for `n_pc` frames.
+    pub fn new(solve: S, n_pc: usize) -> Self {
+        Sliced { solve, frames: Vec::with_capacity(n_pc) }
+    }
+
+    /// The slice solve.
+    pub fn inner(&self) -> &S {
+        &self.solve
+    }
+}
+
+impl<S: SliceSolve> WindowSolve for Sliced<S> {
+    const NAME: &'static str = S::NAME;
+
+    fn solve_aligned(&mut self, point: usize, frames: &AlignedFrames<'_>, now: Pixel) -> Result<Candidate, NoEstimate> {
+        collect_frames(frames, &mut self.frames);
+        self.solve.solve(point, &self.frames, now)
+    }
+
+    fn solve_frames(
+        &mut self,
+        point: usize,
+        frames: impl Iterator<Item = RelativeFrame>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        self.frames.clear();
+        self.frames.extend(frames);
+        self.solve.solve(point, &self.frames, now)
+    }
+
+    fn solver_stats(&self) -> EstimatorStats {
+        self.solve.solver_stats()
+    }
+
+    fn accepted(&mut self, point: usize, depth: f64) {
+        self.solve.accepted(point, depth);
+    }
 }
 
 /// The driver: a [`DepthEstimator`] made of a [`WindowSolve`], a window of `n_pc` frames
@@ -97,9 +263,7 @@ pub struct Windowed<S> {
     solver: S,
     n_pc: usize,
     min_frames: usize,
-    degeneracy: DegeneracyRule,
-    pixel_sigma: f64,
-    reference_depths: Vec<f64>,
+    gate: DegeneracyGate,
     window: FrameWindow,
     stats: EstimatorStats,
     last_candidate: Vec<Option<f64>>,
@@ -115,15 +279,12 @@ impl<S: WindowSolve> Windowed<S> {
         ctx: &EstimatorContext,
     ) -> Result<Self, EstimatorError> {
         validate_window(S::NAME, n_pc)?;
-        degeneracy.validate(S::NAME)?;
-        crate::validate_context(S::NAME, ctx)?;
+        let gate = DegeneracyGate::new(S::NAME, degeneracy, ctx)?;
         Ok(Windowed {
             solver,
             n_pc,
             min_frames: n_pc,
-            degeneracy,
-            pixel_sigma: ctx.pixel_sigma,
-            reference_depths: ctx.desired_depths.clone(),
+            gate,
             window: FrameWindow::new(ctx.n_points, n_pc),
             stats: EstimatorStats::default(),
             last_candidate: vec![None; ctx.n_points],
@@ -192,31 +353,29 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
         self.window.update_shared(obs.odometry);
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
-            let Some(now) = *feature else {
-                *slot = DepthEstimate::Missing(NoEstimate::NotMeasured);
-                continue;
+            let now = match admit(&mut self.stats, *feature, self.window.len(i), self.min_frames) {
+                Ok(now) => now,
+                Err(why) => {
+                    *slot = DepthEstimate::Missing(why);
+                    continue;
+                }
             };
-            let held = self.window.len(i);
-            if held < self.min_frames {
-                *slot = DepthEstimate::Missing(NoEstimate::TooFewFrames);
-                continue;
-            }
-            let n_pc = held.min(self.n_pc);
-            self.stats.attempts += 1;
+            let n_pc = self.window.len(i).min(self.n_pc);
             let solved = match self.window.aligned(i, n_pc) {
                 Some(frames) => solve_aligned(&mut self.solver, i, &frames, now),
                 None => self.solver.solve_frames(i, self.window.relative_to(i, n_pc, obs.odometry), now),
             };
             let judged = solved.and_then(|c| {
                 self.last_candidate[i] = Some(c.depth);
-                self.degeneracy
-                    .judge_at(c.depth, c.excitation, self.pixel_sigma, self.reference_depths[i])
-                    .map(|depth| DepthEstimate::Valid { depth, variance: c.variance })
+                self.gate.judge(i, c.depth, c.excitation).map(|depth| (depth, c.variance))
             });
-            *slot = judged.unwrap_or_else(|why| {
-                self.stats.count_rejection(why);
-                DepthEstimate::Missing(why)
-            });
+            *slot = match judged {
+                Ok((depth, variance)) => {
+                    self.solver.accepted(i, depth);
+                    DepthEstimate::Valid { depth, variance }
+                }
+                Err(why) => reject(&mut self.stats, why),
+            };
         }
         self.window.push(obs.sample, obs.odometry, obs.features);
     }
@@ -237,6 +396,33 @@ mod tests {
     use super::*;
     use crate::paper_eq24::{PaperEq24, PaperEq24Config};
     use crate::test_support::{demo_context, feed};
+    use nalgebra::Vector6;
+    use vsloss_core::CameraToWorld;
+
+    /// [`collect_frames`] gives the frames of the general path, newest first, bit for bit
+    /// (`sample` aside): a [`Sliced`] solve sees the same numbers on both paths.
+    #[test]
+    fn collected_aligned_frames_are_the_general_frames_bit_for_bit() {
+        let mut w = FrameWindow::new(2, 5);
+        let mut pose = CameraToWorld::identity();
+        for k in 0..8 {
+            w.push(k, &pose, &[Some(Pixel::new(3.0 * k as f64 - 7.5, 0.25 * k as f64)), None]);
+            pose = pose.advance(&Vector6::new(0.13, -0.07, 0.21, 0.05, -0.11, 0.09), 0.05);
+        }
+        w.update_shared(&pose);
+        let mut collected = Vec::new();
+        for n in 1..=5 {
+            collect_frames(&w.aligned(0, n).unwrap(), &mut collected);
+            let general: Vec<RelativeFrame> = w.relative_to(0, n, &pose).collect();
+            assert_eq!(collected.len(), n);
+            for (c, g) in collected.iter().zip(&general) {
+                assert_eq!(c.rotation.map(f64::to_bits), g.rotation.map(f64::to_bits));
+                assert_eq!(c.t.map(f64::to_bits), g.t.map(f64::to_bits));
+                assert_eq!((c.pixel.x.to_bits(), c.pixel.y.to_bits()), (g.pixel.x.to_bits(), g.pixel.y.to_bits()));
+                assert_eq!(c.sample, 0);
+            }
+        }
+    }
 
     /// A rule that rejects every depth (range below the scene) still exposes each point's
     /// candidate, the exact depth on noise-free data, and counts the rejections by reason.
