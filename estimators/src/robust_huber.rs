@@ -94,12 +94,12 @@ use clarabel::solver::{
 };
 use serde::{Deserialize, Serialize};
 use vsloss_core::estimator::{EstimatorContext, EstimatorStats, NoEstimate};
-use vsloss_core::window::RelativeFrame;
+use vsloss_core::window::{AlignedFrames, RelativeFrame};
 use vsloss_core::Pixel;
 
 use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
 use crate::lsq::huber::{certified_step, Huber1d};
-use crate::windowed::{Candidate, DegeneracyGate, SliceSolve, Sliced, Windowed};
+use crate::windowed::{aligned_frame, Candidate, DegeneracyGate, WindowSolve, Windowed};
 use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
@@ -192,7 +192,7 @@ impl RobustHuberConfig {
 }
 
 /// The Huber estimator run by the windowed driver.
-pub type RobustHuber = Windowed<Sliced<HuberSolve>>;
+pub type RobustHuber = Windowed<HuberSolve>;
 
 /// The per-point solve and its running state.
 #[derive(Debug, Clone)]
@@ -295,12 +295,12 @@ impl RobustHuber {
             previous: vec![None; ctx.n_points],
             stats: EstimatorStats::default(),
         };
-        Windowed::with_solver(Sliced::new(solve, config.n_pc), config.n_pc, config.degeneracy, ctx)
+        Windowed::with_solver(solve, config.n_pc, config.degeneracy, ctx)
     }
 
     /// The configuration.
     pub fn config(&self) -> &RobustHuberConfig {
-        &self.solver().inner().setup.config
+        &self.solver().setup.config
     }
 }
 
@@ -322,28 +322,19 @@ struct Scratch {
     huber: Huber1d,
 }
 
-/// One point over `frames`, warm-started from `previous` (the point's last robust `u`):
+/// One point over the residuals `b u - c` in `scratch` (two per frame, newest frame first),
+/// warm-started from `previous` (the point's last robust `u`):
 /// the candidate (the driver applies the depth range) or why not; `previous` is updated
 /// when a robust solve ran.
-#[allow(clippy::too_many_arguments)]
 fn estimate_point(
     setup: &Setup,
     gate: &DegeneracyGate,
     scratch: &mut Scratch,
     stats: &mut EstimatorStats,
-    frames: &[RelativeFrame],
-    now: Pixel,
     point: usize,
     previous: &mut Option<f64>,
 ) -> Result<Candidate, NoEstimate> {
-    let (cfg, f, sigma) = (&setup.config, setup.focal, setup.pixel_sigma);
-    scratch.b.clear();
-    scratch.c.clear();
-    for frame in frames {
-        let a = affine_terms(frame, f);
-        scratch.b.extend([a.b_x, a.b_y]);
-        scratch.c.extend([now.x - a.a_x, now.y - a.a_y]);
-    }
+    let (cfg, sigma) = (&setup.config, setup.pixel_sigma);
     let (b, c) = (&scratch.b[..], &scratch.c[..]);
     if !b.iter().chain(c).all(|v| v.is_finite()) {
         return Err(NoEstimate::SolverFailure);
@@ -420,12 +411,48 @@ fn candidate(depth: f64, excitation: f64, variance: f64) -> Candidate {
     Candidate { depth, excitation, variance: Some(variance).filter(|v| v.is_finite()) }
 }
 
-impl SliceSolve for HuberSolve {
+impl HuberSolve {
+    fn solve_point(&mut self, point: usize) -> Result<Candidate, NoEstimate> {
+        let HuberSolve { setup, gate, scratch, previous, stats } = self;
+        estimate_point(setup, gate, scratch, stats, point, &mut previous[point])
+    }
+}
+
+impl WindowSolve for HuberSolve {
     const NAME: &'static str = NAME;
 
-    fn solve(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate> {
-        let HuberSolve { setup, gate, scratch, previous, stats } = self;
-        estimate_point(setup, gate, scratch, stats, frames, now, point, &mut previous[point])
+    /// The residual terms from the columns (no window copy), stored newest frame first,
+    /// the order of the general path: the same bits.
+    fn solve_aligned(&mut self, point: usize, frames: &AlignedFrames<'_>, now: Pixel) -> Result<Candidate, NoEstimate> {
+        let f = self.setup.focal;
+        let Scratch { b, c, .. } = &mut self.scratch;
+        b.clear();
+        c.clear();
+        for j in (0..frames.len()).rev() {
+            let frame = aligned_frame(frames, j);
+            let a = affine_terms(&frame, f);
+            b.extend([a.b_x, a.b_y]);
+            c.extend([now.x - a.a_x, now.y - a.a_y]);
+        }
+        self.solve_point(point)
+    }
+
+    fn solve_frames(
+        &mut self,
+        point: usize,
+        frames: impl Iterator<Item = RelativeFrame>,
+        now: Pixel,
+    ) -> Result<Candidate, NoEstimate> {
+        let f = self.setup.focal;
+        let Scratch { b, c, .. } = &mut self.scratch;
+        b.clear();
+        c.clear();
+        for frame in frames {
+            let a = affine_terms(&frame, f);
+            b.extend([a.b_x, a.b_y]);
+            c.extend([now.x - a.a_x, now.y - a.a_y]);
+        }
+        self.solve_point(point)
     }
 
     fn solver_stats(&self) -> EstimatorStats {

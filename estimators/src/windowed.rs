@@ -15,11 +15,12 @@
 //! 4. the degeneracy rule ([`DegeneracyGate`]: [`DegeneracyRule::judge_at`] at the point's
 //!    desired depth `Z*`) on the solve's depth and effective excitation; an accepted depth
 //!    is handed back to the solve ([`WindowSolve::accepted`]);
-//! 5. the dispatch: when the point's frames are the last `n_pc` shared frames (the usual
+//! 5. the dispatch ([`WindowView::Aligned`], the default): when the point's frames are the last `n_pc` shared frames (the usual
 //!    case: no occlusion inside the window), [`WindowSolve::solve_aligned`] gets them as
 //!    aligned columns and runs compiled for AVX2 where the CPU has it; otherwise
 //!    [`WindowSolve::solve_frames`] gets each frame with its transform computed from its
-//!    pose, newest first.
+//!    pose, newest first; with [`WindowView::Slices`], [`WindowSolve::solve_slice`] gets
+//!    every point's frames as one slice.
 //!
 //! The estimator implements [`WindowSolve`]: one function over aligned frames and one over
 //! general frames, returning a [`Candidate`] (depth, excitation, optional variance) or a
@@ -36,16 +37,20 @@
 //! solve produced before the degeneracy rule judged it, so a figure can show what a
 //! rejected estimate would have been.
 //!
-//! **Adopting it.** An iterative estimator fits too: argmin-ls and robust-huber run on the
-//! driver. Their solve builds
-//! its residuals from a slice of frames ([`SliceSolve`], run by [`Sliced`], which collects
-//! either view into one buffer, newest first, the same bits from both paths), keeps its warm starts and scratch per
-//! point in itself, reports [`NoEstimate::SolverFailure`], adds its
-//! iteration counts through [`WindowSolve::solver_stats`] and hears which depths the rule
-//! accepted through [`WindowSolve::accepted`]. A solve that should not run on a degenerate
-//! window (its warm start and counters would change, or it would fail where the window is
-//! the reason) judges the window first with its own [`DegeneracyGate`], the type the driver
-//! judges with, built from the same rule and context.
+//! **Adopting it.** An iterative estimator fits too. robust-huber implements
+//! [`WindowSolve`] itself: both functions fill its residual terms (from the columns, or
+//! frame by frame, newest first, the same bits) and share one solve. argmin-ls evaluates
+//! each frame at every iteration, so it wants the frames as a slice: it implements
+//! [`SliceSolve`], and [`Sliced`] runs it with [`WindowView::Slices`], where the driver
+//! computes every point's frames with [`FrameWindow::update_relative`] (transforms shared
+//! between points) and lends them without a copy ([`collect_frames`] serves the other two
+//! functions if they are called). Either keeps its warm starts and scratch per point in
+//! itself, reports [`NoEstimate::SolverFailure`], adds its iteration counts through
+//! [`WindowSolve::solver_stats`] and hears which depths the rule accepted through
+//! [`WindowSolve::accepted`]. A solve that should not run on a degenerate window (its warm
+//! start and counters would change, or it would fail where the window is the reason)
+//! judges the window first with its own [`DegeneracyGate`], the type the driver judges
+//! with, built from the same rule and context.
 //!
 //! **What does not fit.** focal-refinement solves every point of a sample jointly (one
 //! shared focal length, one arrowhead system): it gates all points first, solves them
@@ -147,6 +152,9 @@ pub trait WindowSolve: Send {
     /// The registered name.
     const NAME: &'static str;
 
+    /// How the driver hands the window over ([`WindowView::Aligned`] unless overridden).
+    const VIEW: WindowView = WindowView::Aligned;
+
     /// Solves for `point` over its last `n_pc` frames as aligned columns, oldest first.
     /// `now` is the current measured feature, px.
     fn solve_aligned(&mut self, point: usize, frames: &AlignedFrames<'_>, now: Pixel) -> Result<Candidate, NoEstimate>;
@@ -167,19 +175,46 @@ pub trait WindowSolve: Send {
 
     /// The degeneracy rule accepted `depth` for `point` (a warm start for its next solve).
     fn accepted(&mut self, _point: usize, _depth: f64) {}
+
+    /// With [`WindowView::Slices`]: solves for `point` over its last `n_pc` frames, newest
+    /// first, as one slice. By default the frames go to [`WindowSolve::solve_frames`].
+    fn solve_slice(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate> {
+        self.solve_frames(point, frames.iter().copied(), now)
+    }
 }
 
-/// The aligned columns as frames, newest first (the order of
-/// [`FrameWindow::relative_to`], and its bits), into `out`; `sample` is not kept (0).
-pub fn collect_frames(frames: &AlignedFrames<'_>, out: &mut Vec<RelativeFrame>) {
+/// How the driver computes and hands over a point's window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WindowView {
+    /// The shared transforms once per sample as columns ([`FrameWindow::update_shared`]):
+    /// [`WindowSolve::solve_aligned`] where the point's frames are the shared ones, else
+    /// [`WindowSolve::solve_frames`]. For closed forms that make one pass over the columns.
+    Aligned,
+    /// Every point's frames as one slice of [`RelativeFrame`]s ([`FrameWindow::update_relative`],
+    /// transforms shared between points holding the same sample) to
+    /// [`WindowSolve::solve_slice`]. For iterative solves that read each frame many times:
+    /// no per-point copy of the window.
+    Slices,
+}
+
+/// Frame `j` (oldest first) of the aligned columns, the bits of the general path's frame;
+/// `sample` is not kept (0).
+#[inline(always)]
+pub fn aligned_frame(frames: &AlignedFrames<'_>, j: usize) -> RelativeFrame {
     let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation;
-    out.clear();
-    out.extend((0..frames.len()).rev().map(|j| RelativeFrame {
+    RelativeFrame {
         sample: 0,
         rotation: nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]),
         t: nalgebra::Vector3::new(frames.t[0][j], frames.t[1][j], frames.t[2][j]),
         pixel: Pixel::new(frames.x[j], frames.y[j]),
-    }));
+    }
+}
+
+/// The aligned columns as frames, newest first (the order of
+/// [`FrameWindow::relative_to`], and its bits), into `out`.
+pub fn collect_frames(frames: &AlignedFrames<'_>, out: &mut Vec<RelativeFrame>) {
+    out.clear();
+    out.extend((0..frames.len()).rev().map(|j| aligned_frame(frames, j)));
 }
 
 /// A per-point solve over the point's frames as one slice, newest first: an iterative
@@ -225,6 +260,11 @@ impl<S> Sliced<S> {
 
 impl<S: SliceSolve> WindowSolve for Sliced<S> {
     const NAME: &'static str = S::NAME;
+    const VIEW: WindowView = WindowView::Slices;
+
+    fn solve_slice(&mut self, point: usize, frames: &[RelativeFrame], now: Pixel) -> Result<Candidate, NoEstimate> {
+        self.solve.solve(point, frames, now)
+    }
 
     fn solve_aligned(&mut self, point: usize, frames: &AlignedFrames<'_>, now: Pixel) -> Result<Candidate, NoEstimate> {
         collect_frames(frames, &mut self.frames);
@@ -351,7 +391,10 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
     }
 
     fn update(&mut self, obs: &Observation<'_>, out: &mut [DepthEstimate]) {
-        self.window.update_shared(obs.odometry);
+        match S::VIEW {
+            WindowView::Aligned => self.window.update_shared(obs.odometry),
+            WindowView::Slices => self.window.update_relative(obs.odometry),
+        }
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
             let now = match admit(&mut self.stats, *feature, self.window.len(i), self.min_frames) {
                 Ok(now) => now,
@@ -361,9 +404,12 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
                 }
             };
             let n_pc = self.window.len(i).min(self.n_pc);
-            let solved = match self.window.aligned(i, n_pc) {
-                Some(frames) => solve_aligned(&mut self.solver, i, &frames, now),
-                None => self.solver.solve_frames(i, self.window.relative_to(i, n_pc, obs.odometry), now),
+            let solved = match S::VIEW {
+                WindowView::Slices => self.solver.solve_slice(i, &self.window.relative(i)[..n_pc], now),
+                WindowView::Aligned => match self.window.aligned(i, n_pc) {
+                    Some(frames) => solve_aligned(&mut self.solver, i, &frames, now),
+                    None => self.solver.solve_frames(i, self.window.relative_to(i, n_pc, obs.odometry), now),
+                },
             };
             let judged = solved.and_then(|c| {
                 self.last_candidate[i] = Some(c.depth);
