@@ -43,7 +43,7 @@ pub struct RelativeFrame {
     pub sample: usize,
     /// Rotation block of `H_C(tj)/C(t)`; `H^ab` of eqs. 11-24 is `rotation[(a-1, b-1)]`.
     pub rotation: Matrix3<f64>,
-    /// `T = -R^T t` of `H_C(tj)/C(t)` (MATH.md, finding 2), m.
+    /// `T = -R^T t` of `H_C(tj)/C(t)` (`vsloss_core::model`, finding 2), m.
     pub t: Vector3<f64>,
     /// The feature measured at `t_j`, px.
     pub pixel: Pixel,
