@@ -99,7 +99,7 @@ def main(runs=20, plot=True):
     )
     result = vsloss.run_experiment(CASE_2.format(runs=runs), progress=False)
     summary = result["summary"]
-    rmse = dict(zip(summary["case"], summary["rmse_m"]))
+    rmse = dict(zip(summary["case"], summary["point0_rmse_m"]))
     for case, value in rmse.items():
         print(f"{case:>16}: RMSE {value:.4g} m over {runs} runs")
     if plot:
@@ -114,7 +114,7 @@ def main(runs=20, plot=True):
         fig, ax = plt.subplots(figsize=(7, 4))
         for case, s in result["samples"].items():
             first = s["point"] == 0
-            ax.semilogy(s["time"][first], s["error_rms"][first], label=case)
+            ax.semilogy(s["time_s"][first], s["error_rms_m"][first], label=case)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("depth RMSE over runs, point 0 [m]")
         ax.legend()

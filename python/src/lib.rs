@@ -131,7 +131,11 @@ fn run_experiment(
             }
             None => {
                 let mut collector = Collector::new(None)?;
-                let records = engine::run_experiment(exp_ref, run_opts, &mut collector)?;
+                let mut records = Vec::new();
+                engine::run_experiment(exp_ref, run_opts, &mut collector, &mut |case, rec| {
+                    records.push((case, rec));
+                    Ok(())
+                })?;
                 Ok((collector.reports, Vec::new(), records))
             }
         }
@@ -143,11 +147,12 @@ fn run_experiment(
     let (reports, files, records) = result.map_err(to_py_err)?;
     let d = PyDict::new(py);
     d.set_item("name", &exp.name)?;
-    d.set_item("summary_csv", results::summary_csv(&exp, &reports))?;
+    d.set_item("summary_csv", results::summary_csv(&exp, &reports).map_err(to_py_err)?)?;
     let series = PyDict::new(py);
     for r in &reports {
         let mut bytes = Vec::new();
-        results::write_series(&mut bytes, r).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        let te = exp.cases[r.index].spec.scenario.sampling_period;
+        results::write_series(&mut bytes, r, te).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         let text = format!("{}\n{}", results::SERIES_HEADER, String::from_utf8_lossy(&bytes));
         series.set_item(&r.name, text)?;
     }

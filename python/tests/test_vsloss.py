@@ -97,12 +97,12 @@ def test_simulate_reproduces_the_rust_records_of_the_noise_free_canonical_case(t
     assert p.returncode == 0, p.stderr
     rec = vsloss.simulate(estimator={"name": "exact-ls", "n_pc": 10}, seed=3)
     assert rec["outcome"]["status"]["status"] == "completed"
-    assert len(rec["time"]) == 401 * 4
-    assert_table_equals_csv(rec, tmp_path / "out" / "noise-free_records.csv", 1e-12)
+    assert len(rec["time_s"]) == 401 * 4
+    assert_table_equals_csv(rec, tmp_path / "out" / "canonical.noise-free_records.csv", 1e-12)
     # Noise-free: exact-ls recovers the true depth once its window is full.
     valid = rec["estimate_status"] == "valid"
     assert valid.sum() > 1500
-    assert np.max(np.abs(rec["estimate"][valid] - rec["true_depth"][valid])) < 1e-9
+    assert np.max(np.abs(rec["estimate_m"][valid] - rec["true_depth_m"][valid])) < 1e-9
 
 
 @needs_cli
@@ -116,13 +116,13 @@ def test_run_experiment_equals_the_cli_csv_output(tmp_path):
     # The returned arrays are the CSV's values.
     header, rows = read_csv(tmp_path / "cli" / "small_summary.csv")
     assert list(r["summary"]) == header
-    rmse = header.index("rmse_m")
-    assert np.allclose(r["summary"]["rmse_m"], [float(x[rmse]) for x in rows], rtol=0, atol=0)
+    rmse = header.index("point0_rmse_m")
+    assert np.allclose(r["summary"]["point0_rmse_m"], [float(x[rmse]) for x in rows], rtol=0, atol=0)
     assert set(r["samples"]) == {"a", "b"}
     # Without `out`, nothing is written and the same numbers come back.
     r2 = vsloss.run_experiment(SMALL, progress=False)
-    assert np.array_equal(r2["summary"]["rmse_m"], r["summary"]["rmse_m"])
-    assert np.array_equal(r2["samples"]["b"]["error_rms"], r["samples"]["b"]["error_rms"], equal_nan=True)
+    assert np.array_equal(r2["summary"]["point0_rmse_m"], r["summary"]["point0_rmse_m"])
+    assert np.array_equal(r2["samples"]["b"]["error_rms_m"], r["samples"]["b"]["error_rms_m"], equal_nan=True)
 
 
 def load_example():
@@ -142,9 +142,9 @@ def test_a_python_estimator_runs_in_the_closed_loop_and_recovers_the_depth():
     valid = rec["estimate_status"] == "valid"
     assert valid.sum() > 1500
     # Noise-free, the numpy exact-ls recovers the true depth, as the Rust one does.
-    assert np.max(np.abs(rec["estimate"][valid] - rec["true_depth"][valid])) < 1e-9
+    assert np.max(np.abs(rec["estimate_m"][valid] - rec["true_depth_m"][valid])) < 1e-9
     both = valid & (rust["estimate_status"] == "valid")
-    assert np.max(np.abs(rec["estimate"][both] - rust["estimate"][both])) < 1e-9
+    assert np.max(np.abs(rec["estimate_m"][both] - rust["estimate_m"][both])) < 1e-9
 
 
 def test_the_example_prints_both_rmse_values(capsys):
@@ -170,8 +170,8 @@ class ReplayOf:
             j = k * self.n + i
             s = self.rec["estimate_status"][j]
             if s == "valid":
-                v = self.rec["estimate_variance"][j]
-                out.append((self.rec["estimate"][j], None if np.isnan(v) else v))
+                v = self.rec["estimate_variance_m2"][j]
+                out.append((self.rec["estimate_m"][j], None if np.isnan(v) else v))
             else:
                 out.append(str(s))
         return out
@@ -218,8 +218,8 @@ def test_bad_returns_of_a_python_estimator_are_counted_invalid_and_never_reach_l
     assert rec["outcome"]["invalid_estimates"] == expected
     status = rec["estimate_status"]
     assert (status[k % 4 == 0] == "invalid").all()
-    assert np.isfinite(rec["depth_in_l"][~np.isnan(rec["depth_in_l"])]).all()
-    assert (rec["depth_in_l"][~np.isnan(rec["depth_in_l"])] > 0).all()
+    assert np.isfinite(rec["depth_in_l_m"][~np.isnan(rec["depth_in_l_m"])]).all()
+    assert (rec["depth_in_l_m"][~np.isnan(rec["depth_in_l_m"])] > 0).all()
 
 
 def test_an_exception_in_update_ends_the_run_with_the_sample_index():
@@ -252,9 +252,9 @@ def test_a_registered_python_estimator_appears_beside_the_built_in_ones(tmp_path
     r1 = vsloss.run_experiment(text, threads=1, progress=False)
     r2 = vsloss.run_experiment(text, threads=2, progress=False)
     assert list(r1["summary"]["case"]) == ["a", "b", "c"]
-    assert np.isfinite(r1["summary"]["rmse_m"][2])
+    assert np.isfinite(r1["summary"]["point0_rmse_m"][2])
     for case in "abc":
-        assert np.array_equal(r1["samples"][case]["error_rms"], r2["samples"][case]["error_rms"], equal_nan=True)
+        assert np.array_equal(r1["samples"][case]["error_rms_m"], r2["samples"][case]["error_rms_m"], equal_nan=True)
 
 
 def test_estimators_report_the_typed_defaults_of_every_built_in():
@@ -314,7 +314,7 @@ def test_replaying_an_exported_noise_free_log_gives_the_closed_loop_estimates(tm
     e = r["estimates"]
     assert np.array_equal(e["estimate_status"], rec["estimate_status"])
     v = e["estimate_status"] == "valid"
-    assert np.max(np.abs(e["estimate"][v] - rec["estimate"][v])) <= 1e-12
+    assert np.max(np.abs(e["estimate"][v] - rec["estimate_m"][v])) <= 1e-12
     assert r["summary"]["rmse_m"] < 1e-9
     # The same log as arrays.
     header, rows = read_csv_text(path.read_text())
@@ -381,7 +381,7 @@ def test_ctrl_c_interrupts_a_long_run_and_leaves_no_file(tmp_path):
     stdout, stderr = p.communicate(timeout=60)
     assert stdout.startswith("interrupted after"), (stdout, stderr)
     assert stderr == ""
-    left = list(out.rglob("*")) if out.exists() else []
+    left = [f for f in out.rglob("*") if f.name != ".vsloss.lock"] if out.exists() else []
     assert left == [], left
 
 
