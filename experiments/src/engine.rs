@@ -762,6 +762,16 @@ pub fn merge_shards(
 /// figures.
 pub fn record_cases(exp: &Experiment) -> Vec<usize> {
     let mut out: Vec<usize> = exp.cases.iter().enumerate().filter(|(_, c)| c.runs == 1).map(|(i, _)| i).collect();
+    out.extend(figure_record_cases(exp));
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// Cases drawn by record figures (their records stay in memory for the figures), in
+/// figure order.
+pub fn figure_record_cases(exp: &Experiment) -> Vec<usize> {
+    let mut out = Vec::new();
     for f in &exp.figures {
         let name = match f {
             FigureSpec::Trajectory3d { case, .. }
@@ -777,7 +787,6 @@ pub fn record_cases(exp: &Experiment) -> Vec<usize> {
             }
         }
     }
-    out.sort_unstable();
     out
 }
 

@@ -176,14 +176,16 @@ impl EndState {
 }
 
 /// Per-sample values the classification needs.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Trace {
-    /// `(sample, smallest real part at the goal)`, every diagnostics sample.
-    goal_eigen: Vec<(usize, Option<f64>)>,
-    goal: Option<vsloss_core::scenario::Goal>,
+    goal: vsloss_core::scenario::Goal,
     true_focal: f64,
     every: usize,
     scratch: Vec<DiagnosticPoint>,
+    /// `(sample, smallest real part at the goal)`, every `every` samples.
+    goal_eigen: Vec<(usize, Option<f64>)>,
+    /// Largest true feature error over the points, px (infinite if a point is not imaged).
+    worst_error_px: Vec<f64>,
     screw_norm: Vec<f64>,
     /// Depths in `L` per point (NaN where a point is not in `L`).
     depth_in_l: Vec<Vec<f64>>,
@@ -197,9 +199,29 @@ struct Trace {
     onset_depth_error: Option<f64>,
 }
 
+impl Trace {
+    fn new(goal: vsloss_core::scenario::Goal, true_focal: f64, every: usize) -> Self {
+        Trace {
+            goal,
+            true_focal,
+            every,
+            scratch: Vec::new(),
+            goal_eigen: Vec::new(),
+            worst_error_px: Vec::new(),
+            screw_norm: Vec::new(),
+            depth_in_l: Vec::new(),
+            depth_error: Vec::new(),
+            loss_sq_error: 0.0,
+            loss_count: 0,
+            onset_depth_error: None,
+        }
+    }
+}
+
 impl Observer for Trace {
     fn observe(&mut self, view: &SampleView<'_>) {
-        if let Some(goal) = self.goal.as_ref().filter(|_| view.sample.is_multiple_of(self.every)) {
+        let goal = &self.goal;
+        if view.sample.is_multiple_of(self.every) {
             self.scratch.clear();
             for ((p, star), &z_star) in view.points.iter().zip(&goal.features).zip(&goal.depths) {
                 let Some(z) = p.depth_in_l else { continue };
@@ -212,10 +234,15 @@ impl Observer for Trace {
                     z_true: z_star,
                 });
             }
-            let mode = if self.scratch.is_empty() { DepthInL::True } else { DepthInL::Estimated };
-            let eig = servo_diagnostics(&self.scratch, mode).map(|d| d.eigen_real_min);
+            // `z_used` is already the depth the controller put in `L`, whatever the mode.
+            let eig = servo_diagnostics(&self.scratch, DepthInL::Estimated).map(|d| d.eigen_real_min);
             self.goal_eigen.push((view.sample, eig));
         }
+        let worst = view.points.iter().zip(&goal.features).fold(0.0f64, |w, (p, g)| match p.true_pixel {
+            Some(t) => w.max(t.distance(g)),
+            None => f64::INFINITY,
+        });
+        self.worst_error_px.push(worst);
         if view.image_lost {
             for p in view.points {
                 if let (Some(cur), Some(truth)) = (p.current, p.true_pixel) {
@@ -321,25 +348,20 @@ fn run_one(
     let sc = &spec.scenario;
     let te = sc.sampling_period;
     let every = (0.5 / te).round().max(1.0) as usize;
-    let mut trace = Trace { goal: Some(spec.goal().clone()), true_focal: sc.camera.focal, every, ..Trace::default() };
-    let mut errors = ErrorTrace { goal: spec.goal().features.clone(), worst: Vec::new() };
+    let mut trace = Trace::new(spec.goal().clone(), sc.camera.focal, every);
     let mut servo = ServoObserver::new(sc.depth_in_l, sc.camera.focal, spec.goal().clone());
     let outcome = simulate(
         spec,
         estimator.as_mut(),
-        &mut [
-            (&mut trace, ObserverMode::Always),
-            (&mut errors, ObserverMode::Always),
-            (&mut servo, ObserverMode::Every(every)),
-        ],
+        &mut [(&mut trace, ObserverMode::Always), (&mut servo, ObserverMode::Every(every))],
     )
     .map_err(core)?;
     let start = sc.task_start_sample();
     let mut rows = Vec::new();
     for horizon in HORIZONS {
-        let k_end = (start + (horizon / te).round() as usize).min(errors.worst.len().saturating_sub(1));
-        let final_error_px = errors.worst[k_end];
-        let stays = errors.worst[..=k_end].iter().rposition(|e| *e > SUCCESS_PX);
+        let k_end = (start + (horizon / te).round() as usize).min(trace.worst_error_px.len().saturating_sub(1));
+        let final_error_px = trace.worst_error_px[k_end];
+        let stays = trace.worst_error_px[..=k_end].iter().rposition(|e| *e > SUCCESS_PX);
         let time_to_1px_s = match stays {
             None => Some(0.0),
             Some(k) if k < k_end => Some((k + 1).saturating_sub(start) as f64 * te),
@@ -360,7 +382,7 @@ fn run_one(
             .reduce(f64::min);
         let screw_norm = trace.screw_norm[k_end];
         let back = k_end.saturating_sub((5.0 / te).round() as usize);
-        let error_change = (errors.worst[k_end] / errors.worst[back] - 1.0).abs();
+        let error_change = (trace.worst_error_px[k_end] / trace.worst_error_px[back] - 1.0).abs();
         let depth_drift = trace.depth_in_l[k_end]
             .iter()
             .zip(&trace.depth_in_l[back])
@@ -403,22 +425,6 @@ fn run_one(
         });
     }
     Ok(rows)
-}
-
-/// The largest true feature error per sample.
-struct ErrorTrace {
-    goal: Vec<vsloss_core::Pixel>,
-    worst: Vec<f64>,
-}
-
-impl Observer for ErrorTrace {
-    fn observe(&mut self, view: &SampleView<'_>) {
-        let worst = view.points.iter().zip(&self.goal).fold(0.0f64, |w, (p, g)| match p.true_pixel {
-            Some(t) => w.max(t.distance(g)),
-            None => f64::INFINITY,
-        });
-        self.worst.push(worst);
-    }
 }
 
 /// The fraction of runs in each end state, per setting and horizon.

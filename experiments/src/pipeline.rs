@@ -14,7 +14,6 @@ use crate::config::Experiment;
 use crate::engine::{self, RunOptions};
 use crate::engine::{CaseAccumulator, CaseSink};
 use crate::error::ExperimentError;
-use crate::figspec::FigureSpec;
 use crate::output::{
     check_manifest, check_ownership, remove_stale_temporaries, write_manifest, AtomicFile, OutputLock, PendingFile,
 };
@@ -66,27 +65,6 @@ pub fn records_file(exp: &Experiment, case: usize) -> String {
     format!("{}.{}_records.csv", exp.name, file_stem(&exp.cases[case].name))
 }
 
-/// Cases drawn by record figures: their records stay in memory for the figures.
-fn figure_record_cases(exp: &Experiment) -> Vec<usize> {
-    let mut out = Vec::new();
-    for f in &exp.figures {
-        let name = match f {
-            FigureSpec::Trajectory3d { case, .. }
-            | FigureSpec::ImagePlane { case, .. }
-            | FigureSpec::DepthTime { case, .. }
-            | FigureSpec::FeaturesTime { case, .. }
-            | FigureSpec::ReconstructionError { case, .. } => case,
-            _ => continue,
-        };
-        if let Some(i) = exp.cases.iter().position(|c| &c.name == name) {
-            if !out.contains(&i) {
-                out.push(i);
-            }
-        }
-    }
-    out
-}
-
 /// Every file the experiment writes, in the order it commits them.
 fn planned_files(exp: &Experiment, dest: &Destinations) -> Vec<PathBuf> {
     let out = &dest.out_dir;
@@ -120,7 +98,7 @@ impl RecordStage {
         let mut f = AtomicFile::create(&path)?;
         write_csv(&rec.rows, &mut f).map_err(|e| ExperimentError::io(&path, e))?;
         self.files.push((case, f.finish()?));
-        if figure_record_cases(exp).contains(&case) {
+        if engine::figure_record_cases(exp).contains(&case) {
             self.drawn.push((case, rec));
         }
         Ok(())
