@@ -58,7 +58,7 @@ use vsloss_core::Pixel;
 
 use crate::affine::{affine_terms, DegeneracyRule, Excitation};
 use crate::paper_eq24::eq24_terms;
-use crate::windowed::{Candidate, WindowSolve, Windowed};
+use crate::windowed::{aligned_frame, Candidate, WindowSolve, Windowed};
 use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
@@ -166,19 +166,9 @@ impl WindowSolve for AdaptiveWindow {
     fn solve_aligned(&mut self, point: usize, frames: &AlignedFrames<'_>, now: Pixel) -> Result<Candidate, NoEstimate> {
         let f = self.focal;
         let n = frames.len();
-        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation.map(|s| &s[..n]);
-        let [t0, t1, t2] = frames.t.map(|s| &s[..n]);
-        let (x, y) = (&frames.x[..n], &frames.y[..n]);
         let mut scratch = std::mem::take(&mut self.scratch);
         for (j, terms) in scratch[..5 * n].chunks_exact_mut(5).enumerate() {
-            let frame = RelativeFrame {
-                sample: 0,
-                rotation: nalgebra::Matrix3::new(
-                    h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j],
-                ),
-                t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
-                pixel: Pixel::new(x[j], y[j]),
-            };
+            let frame = aligned_frame(frames, j);
             let a = affine_terms(&frame, f);
             let (num, den) = eq24_terms(&a, f, now.x, now.y);
             terms.copy_from_slice(&[num, den, a.b_x * a.b_x + a.b_y * a.b_y, a.b_x, a.b_y]);
