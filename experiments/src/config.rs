@@ -28,9 +28,13 @@
 //! "sensors.pixel_sigma" = [0.5, 1.0, 2.0]
 //! ```
 //!
-//! Instead of a grid, `[[estimator]]` entries give an estimator axis: every case (then a
-//! scenario) is crossed with every named estimator that does not skip it (see
-//! [`AxisCoords`]). Files without `[[estimator]]` are read as before.
+//! `[[estimator]]` entries give an estimator axis: every case (then a scenario) is crossed
+//! with every named estimator that does not skip it (see [`AxisCoords`]). Files without
+//! `[[estimator]]` are read as before. With a `[grid]` as well, every crossed case is then
+//! crossed with every grid point: cases come scenario-major, then estimator, then grid
+//! point (last axis fastest), named `<case>-<estimator>[<axis>=<value>,...]`. A grid key
+//! applies to every crossed case; a value one estimator refuses is an error located at the
+//! grid value that names the case (skip the estimator for that scenario instead).
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -647,14 +651,15 @@ pub fn parse(path: &Path, text: &str, registry: &Registry) -> Result<Experiment,
         }
     }
     if let Some(axis) = axis_coords {
-        for (case, coords) in cases.iter_mut().zip(axis) {
-            case.axis = Some(coords);
+        // Each crossed table gave `n_grid` consecutive cases.
+        for (case, coords) in cases.iter_mut().zip(axis.iter().flat_map(|a| std::iter::repeat_n(a, n_grid))) {
+            case.axis = Some(coords.clone());
         }
     }
     let mut seen = BTreeMap::new();
     let mut stems = BTreeMap::new();
     for (i, c) in cases.iter().enumerate() {
-        let table = (i / n_grid).min(file.case.len().saturating_sub(1));
+        let table = case_tables.get(i / n_grid).and_then(|(ci, _)| *ci).unwrap_or(0);
         let at = |reason: String| {
             loc.error(&[vec![key("case"), PathSeg::Index(table)]], &format!("case[{table}]"), "name", reason)
         };
@@ -738,14 +743,20 @@ fn build_case(
         roots.push(r.clone());
     }
     roots.push(vec![key("base")]);
-    // A key set by a grid axis is reported at the axis value that set it, as written.
+    // A key set by a grid axis is reported at the axis value that set it, as written, with
+    // the case it failed in (crossed with an estimator axis, one estimator may refuse a
+    // value the others take).
+    let in_case = |reason: String| match table.get("name").and_then(|v| v.as_str()) {
+        Some(name) => format!("{reason} (in case `{name}`)"),
+        None => reason,
+    };
     let err = |k: &str, reason: String| match coords.iter().position(|(a, _)| a == k) {
         Some(n) => loc.error_at(
             &[vec![key("grid")]],
             "grid",
             &[key(k), PathSeg::Index(value_index[n])],
             &format!("\"{k}\"[{}]", value_index[n]),
-            reason,
+            in_case(reason),
         ),
         None => loc.error(&roots, &prefix, k, reason),
     };
@@ -794,7 +805,7 @@ fn build_case(
                 "grid",
                 &[key(axis)],
                 &format!("\"{axis}\""),
-                format!("axis `{axis}`: {message}"),
+                in_case(format!("axis `{axis}`: {message}")),
             );
         }
         if k == "estimator" || message.contains("missing field `estimator`") {
@@ -946,9 +957,6 @@ fn cross_estimator_axis(
     };
     if file.case.is_empty() {
         return Err(entry_err(0, "", "an [[estimator]] axis needs [[case]]s (scenarios) to cross with".into()));
-    }
-    if file.grid.is_some() {
-        return Err(entry_err(0, "", "an [[estimator]] axis cannot be combined with [grid]".into()));
     }
     let scenario_names: Vec<String> = case_tables
         .iter()
@@ -1126,6 +1134,63 @@ mod tests {
         let err =
             p(&AXIS.replace("estimator = { name = \"kalman\" }", "estimator = { kind = \"kalman\" }")).unwrap_err();
         assert_eq!(err.key, "estimator[1].estimator");
+    }
+
+    /// The estimator axis crossed with a grid: scenario-major, then estimator, then grid
+    /// point with the last axis fastest; every case keeps its axis coordinates and its grid
+    /// values.
+    #[test]
+    fn estimator_axis_crosses_with_the_grid() {
+        let text = format!("{AXIS}[grid]\n\"losses.start\" = [1.0, 3.0]\n\"losses.duration\" = [0.5, 2.0]\n");
+        let e = p(&text).unwrap();
+        let names: Vec<&str> = e.cases.iter().map(|c| c.name.as_str()).collect();
+        let grid = [
+            "[duration=0.5,start=1.0]",
+            "[duration=0.5,start=3.0]",
+            "[duration=2.0,start=1.0]",
+            "[duration=2.0,start=3.0]",
+        ];
+        let expected: Vec<String> =
+            ["a-eq24", "b-eq24", "b-kf"].iter().flat_map(|c| grid.iter().map(move |g| format!("{c}{g}"))).collect();
+        assert_eq!(names, expected);
+        let axis: Vec<(&str, &str)> = e
+            .cases
+            .iter()
+            .map(|c| c.axis.as_ref().map(|a| (a.scenario.as_str(), a.estimator.as_str())).unwrap())
+            .collect();
+        assert_eq!(axis[3], ("a", "eq24"));
+        assert_eq!(axis[4], ("b", "eq24"));
+        assert_eq!(axis[11], ("b", "kf"));
+        let c = &e.cases[6]; // b-eq24, duration 2.0, start 1.0
+        assert_eq!(c.spec.losses.windows.len(), 1);
+        assert_eq!((c.spec.losses.windows[0].start, c.spec.losses.windows[0].end), (1.0, 3.0));
+        assert_eq!(c.estimator.params.get("n_pc").and_then(|v| v.as_integer()), Some(25));
+        assert_eq!(c.grid, [("losses.duration".to_string(), "2.0".to_string()), ("losses.start".into(), "1.0".into())]);
+        assert_eq!(e.cases[11].estimator.name, "kalman");
+        assert_eq!(e.axes.len(), 2);
+    }
+
+    /// A grid value that one crossed estimator refuses is located at the value and names
+    /// the case; an unknown grid key is located at the axis.
+    #[test]
+    fn a_bad_key_in_a_crossed_grid_is_located() {
+        let text = format!("{AXIS}[grid]\n\"estimator.n_pc\" = [10, 25]\n");
+        let err = p(&text).unwrap_err();
+        assert_eq!(err.key, "grid.\"estimator.n_pc\"[0]", "{err}");
+        assert_eq!(err.location.map(|l| l.0), Some(20), "{err}");
+        assert!(err.reason.contains("b-kf"), "{err}");
+        let text = format!("{AXIS}[grid]\n\"losses.duration\" = [1.0]\n\"losses.start\" = [1.0, -3.0]\n");
+        let err = p(&text).unwrap_err();
+        assert_eq!(err.key, "grid.\"losses.start\"[1]", "{err}");
+        assert!(err.reason.contains("a-eq24"), "{err}");
+        let text = format!("{AXIS}[grid]\n\"losses.begin\" = [1.0]\n");
+        let err = p(&text).unwrap_err();
+        assert_eq!(err.key, "grid.\"losses.begin\"", "{err}");
+        assert_eq!(err.location.map(|l| l.0), Some(20), "{err}");
+        // Crossed case names colliding with grid names are named at their scenario.
+        let text = AXIS.replace("name = \"b\"", "name = \"a\"");
+        let err = p(&text).unwrap_err();
+        assert_eq!(err.key, "case[1].name", "{err}");
     }
 
     #[test]

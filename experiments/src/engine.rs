@@ -80,6 +80,15 @@ pub struct RunMetrics {
     /// ([`NoEstimate::Rejected`]), a part of `missing`.
     #[serde(default)]
     pub out_of_range: u64,
+    /// Largest distance between the true features and `s*` at the last sample with a
+    /// reconstructed feature (the end of the last loss), px; `None` without a loss or if a
+    /// point was not imaged there.
+    #[serde(default)]
+    pub loss_end_feature_error_px: Option<f64>,
+    /// RMS distance between the reconstructed and the true features over the run's
+    /// reconstructed point-samples, px; `None` without a loss.
+    #[serde(default)]
+    pub reconstruction_rmse_px: Option<f64>,
     /// The estimator's counters.
     pub estimator: EstimatorStats,
     /// Median wall time of one `update` call, ns. Timing: excluded from the determinism
@@ -222,6 +231,39 @@ struct BlockObserver<'a> {
     missing: u64,
     invalid: u64,
     out_of_range: u64,
+    loss: LossMetrics<'a>,
+}
+
+/// One run's loss metrics (the loss survival study's): the true feature error at the last
+/// sample with a reconstructed feature ("at the end of the loss") and the run's
+/// reconstruction error.
+struct LossMetrics<'a> {
+    goal: &'a [vsloss_core::Pixel],
+    at_last_loss_sample: Option<Option<f64>>,
+    reconstruction_px: Moments,
+}
+
+impl LossMetrics<'_> {
+    fn observe(&mut self, view: &SampleView<'_>) {
+        for p in view.points.iter().filter(|p| p.source == FeatureSource::Predicted) {
+            if let (Some(pred), Some(truth)) = (p.predicted, p.true_pixel) {
+                self.reconstruction_px.push(pred.distance(&truth));
+            }
+        }
+        if view.points.iter().any(|p| p.source == FeatureSource::Predicted) {
+            let error = view
+                .points
+                .iter()
+                .zip(self.goal)
+                .map(|(p, g)| p.true_pixel.map(|px| px.distance(g)))
+                .try_fold(0.0f64, |acc, e| e.map(|e| acc.max(e)));
+            self.at_last_loss_sample = Some(error);
+        }
+    }
+
+    fn loss_end_error(&self) -> Option<f64> {
+        self.at_last_loss_sample.flatten().filter(|e| e.is_finite())
+    }
 }
 
 impl BlockObserver<'_> {
@@ -232,6 +274,7 @@ impl BlockObserver<'_> {
 
 impl Observer for BlockObserver<'_> {
     fn observe(&mut self, view: &SampleView<'_>) {
+        self.loss.observe(view);
         let t = view.time;
         let in_window = t >= self.window.0 - 1e-9 && t <= self.window.1 + 1e-9;
         for (i, p) in view.points.iter().enumerate() {
@@ -323,6 +366,11 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
             missing: 0,
             invalid: 0,
             out_of_range: 0,
+            loss: LossMetrics {
+                goal: &spec.goal().features,
+                at_last_loss_sample: None,
+                reconstruction_px: Moments::default(),
+            },
         };
         let mut recorder = RunRecorder::default();
         let observers: vsloss_core::Observers<'_, '_> = if recorded && run == 0 {
@@ -366,6 +414,8 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
             estimate_score: RunScore::from_errors(&mut obs.window_errors),
             held_score: RunScore::from_errors(&mut obs.held_window_errors),
             out_of_range: obs.out_of_range,
+            loss_end_feature_error_px: obs.loss.loss_end_error(),
+            reconstruction_rmse_px: obs.loss.reconstruction_px.rms(),
             never_estimated: outcome.never_estimated(),
             held_still_samples: outcome.held_still_samples,
             estimator: outcome.estimator,

@@ -26,6 +26,11 @@ pub enum Metric {
     ReconstructionRmsePx,
     /// Mean NEES over estimates with a variance, all points.
     Nees,
+    /// Median over runs of the final true feature error (largest over points), px.
+    FinalFeatureErrorPx,
+    /// Median over runs of the true feature error at the end of the last loss (largest
+    /// over points), px.
+    LossEndFeatureErrorPx,
 }
 
 /// Which points a metric is computed over.
@@ -41,7 +46,7 @@ pub enum PointSet {
 
 impl Metric {
     /// Every metric, in CSV column order.
-    pub const ALL: [Metric; 8] = [
+    pub const ALL: [Metric; 10] = [
         Metric::RmseM,
         Metric::ConvergenceTimeS,
         Metric::FinalAbsErrorM,
@@ -50,6 +55,8 @@ impl Metric {
         Metric::SuccessRate,
         Metric::ReconstructionRmsePx,
         Metric::Nees,
+        Metric::FinalFeatureErrorPx,
+        Metric::LossEndFeatureErrorPx,
     ];
 
     /// The name used in experiment files.
@@ -63,6 +70,8 @@ impl Metric {
             Metric::SuccessRate => "success_rate",
             Metric::ReconstructionRmsePx => "reconstruction_rmse_px",
             Metric::Nees => "nees",
+            Metric::FinalFeatureErrorPx => "final_feature_error_px",
+            Metric::LossEndFeatureErrorPx => "loss_end_feature_error_px",
         }
     }
 
@@ -73,7 +82,7 @@ impl Metric {
             Metric::InvalidFraction | Metric::MissingFraction | Metric::ReconstructionRmsePx | Metric::Nees => {
                 PointSet::AllPoints
             }
-            Metric::SuccessRate => PointSet::Run,
+            Metric::SuccessRate | Metric::FinalFeatureErrorPx | Metric::LossEndFeatureErrorPx => PointSet::Run,
         }
     }
 
@@ -98,6 +107,8 @@ impl Metric {
             Metric::SuccessRate => "runs ending within 1 px [fraction]",
             Metric::ReconstructionRmsePx => "reconstruction RMS error [px]",
             Metric::Nees => "NEES",
+            Metric::FinalFeatureErrorPx => "final feature error [px]",
+            Metric::LossEndFeatureErrorPx => "feature error at the end of the loss [px]",
         }
     }
 
@@ -112,6 +123,8 @@ impl Metric {
             Metric::SuccessRate => Some(s.success_rate),
             Metric::ReconstructionRmsePx => s.reconstruction_rmse_px,
             Metric::Nees => s.nees,
+            Metric::FinalFeatureErrorPx => s.final_feature_error_px,
+            Metric::LossEndFeatureErrorPx => s.loss_end_feature_error_px,
         }
     }
 }

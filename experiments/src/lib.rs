@@ -2,7 +2,7 @@
 //!
 //! The `vsloss` program's library: experiment files ([`config`]), the Monte-Carlo engine
 //! ([`engine`], [`stats`]), outputs ([`output`]) and figures ([`figures`],
-//! [`figspec`]), the paper's reproduction and claims ([`reproduce`]), the estimator comparison ([`comparison`]), and the experiment pipeline
+//! [`figspec`]), the paper's reproduction and claims ([`reproduce`]), the estimator comparison ([`comparison`]), the loss survival study ([`loss_survival`]), and the experiment pipeline
 //! ([`pipeline`], [`render`]).
 
 #![warn(missing_docs)]
@@ -15,6 +15,7 @@ pub mod figspec;
 pub mod figures;
 pub mod log;
 pub mod loss_study;
+pub mod loss_survival;
 pub mod output;
 pub mod pipeline;
 pub mod render;

@@ -10,6 +10,7 @@ use vsloss_estimators::Registry;
 use crate::config::{self, Experiment};
 use crate::engine;
 use crate::error::ExperimentError;
+use crate::loss_survival;
 use crate::output::write_atomic;
 use crate::pipeline::{self, Destinations, PipelineOptions};
 use crate::results::{sig, CaseReport};
@@ -35,33 +36,63 @@ pub fn reproduce(
     }
     // Load everything first: a bad file stops the run before anything is written.
     let exps: Vec<Experiment> = files.iter().map(|f| config::load(f, registry)).collect::<Result<_, _>>()?;
+    let survival_file = pipeline::shipped(loss_survival::FILE);
+    let survival = match paper_only || !survival_file.exists() {
+        true => None,
+        false => {
+            let exp = config::load(&survival_file, registry)?;
+            loss_survival::Study::layout(&exp)?;
+            Some(exp)
+        }
+    };
+    let mut claims_md = None;
     for exp in &exps {
         let t = Instant::now();
         let dest = Destinations { out_dir: out.join(&exp.name), figures_dir: figures.to_path_buf() };
         let output = pipeline::run(exp, &dest, options)?;
-        log.push(format!(
-            "{}: {} case(s), {} run(s) in {:.2} s",
-            exp.name,
-            exp.cases.len(),
-            exp.cases.iter().map(|c| c.runs).sum::<usize>(),
-            t.elapsed().as_secs_f64()
-        ));
+        log.push(ran(exp, t));
         if exp.name == "compare" {
             let path = figures.join("compare.md");
             write_atomic(&path, crate::comparison::comparison_table(exp, &output.reports).as_bytes())?;
             log.push(format!("wrote {}", path.display()));
         }
         if exp.name == "paper" {
-            let claims = claims(exp, &output.reports, &output.records)?;
-            let path = figures.join("claims.md");
-            write_atomic(&path, claims.as_bytes())?;
-            log.push(format!("wrote {}", path.display()));
+            claims_md = Some(claims(exp, &output.reports, &output.records)?);
         }
         for f in output.files.iter().filter(|f| f.extension().is_some_and(|e| e == "svg" || e == "md")) {
             log.push(format!("wrote {}", f.display()));
         }
     }
+    // The survival study needs no per-sample series: it runs through the engine into its
+    // cells, draws its figures and adds its finding to the claims.
+    if let Some(exp) = &survival {
+        let t = Instant::now();
+        let study = loss_survival::run(exp, options.run)?;
+        log.push(ran(exp, t));
+        for f in study.write(figures, &out.join(&exp.name))? {
+            log.push(format!("wrote {}", f.display()));
+        }
+        if let Some(md) = &mut claims_md {
+            md.push_str(&study.claims_section());
+        }
+    }
+    if let Some(md) = claims_md {
+        let path = figures.join("claims.md");
+        write_atomic(&path, md.as_bytes())?;
+        log.push(format!("wrote {}", path.display()));
+    }
     Ok(log)
+}
+
+/// The log line of a finished experiment.
+fn ran(exp: &Experiment, started: Instant) -> String {
+    format!(
+        "{}: {} case(s), {} run(s) in {:.2} s",
+        exp.name,
+        exp.cases.len(),
+        exp.cases.iter().map(|c| c.runs).sum::<usize>(),
+        started.elapsed().as_secs_f64()
+    )
 }
 
 fn report<'a>(reports: &'a [CaseReport], name: &str) -> Result<&'a CaseReport, ExperimentError> {

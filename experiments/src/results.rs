@@ -80,6 +80,11 @@ pub struct Summary {
     pub reconstruction_rmse_px: Option<f64>,
     /// Mean NEES over estimates with a variance.
     pub nees: Option<f64>,
+    /// Median over runs of the final true feature error (largest over points), px.
+    pub final_feature_error_px: Option<f64>,
+    /// Median over runs with a loss of the true feature error at the end of the last loss
+    /// (largest over points), px.
+    pub loss_end_feature_error_px: Option<f64>,
     /// Median over runs of the median `update` time, us (timing, not deterministic).
     pub median_update_us: Option<f64>,
 }
@@ -187,6 +192,8 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
         ],
         reconstruction_rmse_px: recon.rms(),
         nees: nees.mean(),
+        final_feature_error_px: median(runs.iter().filter_map(|r| r.final_feature_error_px).collect()),
+        loss_end_feature_error_px: median(runs.iter().filter_map(|r| r.loss_end_feature_error_px).collect()),
         median_update_us: median(runs.iter().map(|r| r.median_update_ns as f64 / 1e3).collect()),
     };
     CaseReport {

@@ -31,6 +31,9 @@ pub struct Heatmap {
     pub decimals: Option<usize>,
     /// Picture size in px (width, height).
     pub size: (u32, u32),
+    /// Logarithmic colour scale (for values spanning decades): colours and colour-bar ticks
+    /// follow `log10(value)`; cells still print the value. Values `<= 0` are missing.
+    pub log_scale: bool,
 }
 
 impl Default for Heatmap {
@@ -46,6 +49,7 @@ impl Default for Heatmap {
             value_range: None,
             decimals: None,
             size: DEFAULT_SIZE,
+            log_scale: false,
         }
     }
 }
@@ -124,13 +128,25 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
     let ncols = map.values.iter().map(|r| r.len()).max().unwrap_or(0).max(map.x_ticks.len());
     let nrows = map.values.len().max(map.y_ticks.len());
     let cell = |r: usize, c: usize| -> Option<f64> {
-        map.values.get(r).and_then(|row| row.get(c)).copied().flatten().filter(|v| v.is_finite())
+        map.values
+            .get(r)
+            .and_then(|row| row.get(c))
+            .copied()
+            .flatten()
+            .filter(|v| v.is_finite() && (!map.log_scale || *v > 0.0))
     };
+    // The colour coordinate of a value: itself, or its logarithm on a log scale.
+    let colour_of = |v: f64| if map.log_scale { v.log10() } else { v };
     let finite: Vec<f64> = (0..nrows).flat_map(|r| (0..ncols).filter_map(move |c| cell(r, c))).collect();
     let span = match map.value_range {
-        Some(r) => explicit_span(r, &id, "colour", false)?,
-        None => auto_span(finite_bounds(finite.iter().copied()), 0.0, &id, "colour")?,
+        Some(r) => {
+            let s = explicit_span(r, &id, "colour", map.log_scale)?;
+            Span { lo: colour_of(s.lo), hi: colour_of(s.hi) }
+        }
+        None => auto_span(finite_bounds(finite.iter().map(|v| colour_of(*v))), 0.0, &id, "colour")?,
     };
+    let bar_ticks_for =
+        |target: usize| if map.log_scale { log_ticks(span, target) } else { linear_ticks(span, target) };
     let has_missing = finite.len() < nrows * ncols;
     let fmt_cell = |v: f64| match map.decimals {
         Some(d) if v.abs() < 1e6 => format!("{:.*}", d.min(10), v),
@@ -148,7 +164,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
         let tick_h = text_height(TICK_SIZE);
 
         // Right block: colour bar, its tick labels and its title.
-        let bar_ticks_probe = linear_ticks(span, 6);
+        let bar_ticks_probe = bar_ticks_for(6);
         let bar_label_w = bar_ticks_probe.max_label_width(TICK_SIZE);
         let na_w = text_width("n/a (missing)", LEGEND_SIZE) + 34;
         let right_block = (24 + BAR_W + 8 + bar_label_w + 14 + axis_h + 8).max(if has_missing { na_w + 20 } else { 0 });
@@ -182,7 +198,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
                 let (x0, y0, x1, y1) = (cx(c), cy(r), cx(c + 1), cy(r + 1));
                 let (text, color) = match cell(r, c) {
                     Some(v) => {
-                        let fill = viridis((v - span.lo) / span.width());
+                        let fill = viridis((colour_of(v) - span.lo) / span.width());
                         root.draw(&Rectangle::new([(x0, y0), (x1, y1)], fill.filled())).map_err(&err)?;
                         (fmt_cell(v), text_color_on(fill))
                     }
@@ -259,7 +275,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
         }
         root.draw(&Rectangle::new([(bar_x0, bar_y0), (bar_x0 + BAR_W, bar_y1)], BLACK.stroke_width(1)))
             .map_err(&err)?;
-        let bar_ticks = linear_ticks(span, tick_target(bar_y1 - bar_y0, 40));
+        let bar_ticks = bar_ticks_for(tick_target(bar_y1 - bar_y0, 40));
         for (v, label) in bar_ticks.values.iter().zip(&bar_ticks.labels) {
             let t = (v - span.lo) / span.width();
             let y = bar_y1 - (t * (bar_y1 - bar_y0) as f64).round() as i32;
@@ -375,6 +391,30 @@ mod tests {
         assert!(matches!(render_heatmap(&too_many), Err(FigureError::InvalidData { .. })));
         let bad_range = Heatmap { values: vec![vec![Some(1.0)]], value_range: Some((1.0, f64::NAN)), ..base };
         assert!(matches!(render_heatmap(&bad_range), Err(FigureError::InvalidRange { .. })));
+    }
+
+    /// On a log scale the colours follow the decades (1, 10 and 100 take the low, middle
+    /// and high colours; a linear scale would put 10 near the low end), the colour bar is
+    /// ticked at powers of ten, the cells print the values, and a value <= 0 is missing.
+    #[test]
+    fn log_scale_colours_follow_the_decades() {
+        let map = Heatmap {
+            values: vec![vec![Some(1.0), Some(10.0), Some(100.0), Some(0.0)]],
+            log_scale: true,
+            ..Heatmap::new("log scale", "x", "y", "error [px]")
+        };
+        let svg = render_heatmap(&map).unwrap();
+        assert_clean(&svg);
+        for t in [0.0, 0.5, 1.0] {
+            let c = viridis(t);
+            assert!(svg.contains(&format!("fill=\"#{:02X}{:02X}{:02X}\"", c.0, c.1, c.2)), "no colour at {t}");
+        }
+        assert!(svg.contains("10²") && svg.contains("n/a (missing)"));
+        let linear = render_heatmap(&Heatmap { log_scale: false, ..map.clone() }).unwrap();
+        let mid = viridis(0.5);
+        assert!(!linear.contains(&format!("fill=\"#{:02X}{:02X}{:02X}\"", mid.0, mid.1, mid.2)));
+        let bad = Heatmap { value_range: Some((0.0, 10.0)), ..map };
+        assert!(matches!(render_heatmap(&bad), Err(FigureError::InvalidRange { .. })));
     }
 
     #[test]
