@@ -750,6 +750,26 @@ mod tests {
         }
     }
 
+    /// The shipped study: 2 settings x 6 estimators x 6 onsets x 6 durations, and a run
+    /// long enough that the latest, longest loss leaves 7 s of servoing.
+    #[test]
+    fn the_shipped_study_has_the_documented_grid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(FILE);
+        let exp = crate::config::load(&path, &Registry::builtin()).unwrap();
+        let study = Study::layout(&exp).unwrap();
+        assert_eq!(exp.cases.len(), 432);
+        assert_eq!(study.settings.iter().map(|s| s.0.as_str()).collect::<Vec<_>>(), ["estimated", "desired"]);
+        assert_eq!(
+            study.estimators,
+            ["paper-eq24", "eq24-gated", "exact-ls", "focal-refinement", "kalman", "paper-pc"]
+        );
+        assert_eq!(study.onsets, [1.0, 3.0, 5.0, 8.0, 11.0, 15.0]);
+        assert_eq!(study.durations, [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]);
+        let latest_end = study.onsets.last().unwrap() + study.durations.last().unwrap();
+        assert!(study.run_duration - latest_end >= 7.0, "{}", study.run_duration);
+        assert_eq!(study.runs, 10);
+    }
+
     /// A file that is not a survival study is refused before anything runs.
     #[test]
     fn a_study_needs_the_estimator_axis_and_both_loss_axes() {
