@@ -70,7 +70,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
     let span = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
     let loss = vec![trace.loss];
 
-    let mut error = panel("(a) true feature error", "task time [s]", "‖s_true − s*‖ [px]");
+    let mut error = panel("(a) true feature error", "task time [s]", "|s_true − s*| [px]");
     error.y_log = true;
     error.shaded = loss.clone();
     error.series = vec![
@@ -78,7 +78,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
         horizontal("1 px", SUCCESS_PX, span, grey(true)),
     ];
 
-    let mut eigen = panel("(b) smallest Re eig(L̂⁺L)", "task time [s]", "smallest real part");
+    let mut eigen = panel("(b) smallest real part of eig(L_hat^+ L)", "task time [s]", "smallest real part");
     eigen.shaded = loss.clone();
     let at = |v: &[(f64, Option<f64>)]| v.to_vec();
     eigen.series = vec![
@@ -98,7 +98,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
     let values = trace.goal_eigen_real_min.iter().chain(&trace.eigen_real_min).filter_map(|(_, e)| *e);
     eigen.y_range = Some(clamped_range(values, (-3.0, 1.5)));
 
-    let mut screw = panel("(c) screw norm", "task time [s]", "‖(V, Ω)‖");
+    let mut screw = panel("(c) screw norm", "task time [s]", "|(V, Ω)|");
     screw.y_log = true;
     screw.shaded = loss.clone();
     screw.series = vec![Series::from_xy("", t, &trace.screw_norm, SeriesStyle::palette(2))];
