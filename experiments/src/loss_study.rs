@@ -82,8 +82,8 @@ pub struct Setting {
     pub depth_in_l: DepthInL,
     /// An initialisation phase before the task.
     pub initialisation: Option<InitialisationPhase>,
-    /// The loss window, `[start, end)` s of task time.
-    pub loss: (f64, f64),
+    /// The loss window, `[start, end)` s of task time; `None`: the same task without a loss.
+    pub loss: Option<(f64, f64)>,
 }
 
 /// The settings the study compares.
@@ -102,7 +102,7 @@ pub fn settings() -> Vec<Setting> {
             params: json!({ "n_pc": 25, "degeneracy": { "max_relative_std": 0.0 } }),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "eq24-gated",
@@ -111,7 +111,16 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
+        },
+        Setting {
+            name: "eq24-gated-no-loss",
+            label: "paper-eq24, 2 % gate, estimated depth in L, the same task without a loss",
+            estimator: "paper-eq24",
+            params: gated.clone(),
+            depth_in_l: DepthInL::Estimated,
+            initialisation: None,
+            loss: None,
         },
         Setting {
             name: "eq24-gated-init",
@@ -120,7 +129,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: Some(lateral),
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "eq24-gated-init-fast",
@@ -129,7 +138,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: Some(fast),
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "eq24-gated-early",
@@ -138,7 +147,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: EARLY_LOSS,
+            loss: Some(EARLY_LOSS),
         },
         Setting {
             name: "eq24-gated-init-early",
@@ -147,7 +156,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: Some(lateral),
-            loss: EARLY_LOSS,
+            loss: Some(EARLY_LOSS),
         },
         Setting {
             name: "eq24-gated-init-fast-early",
@@ -156,7 +165,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Estimated,
             initialisation: Some(fast),
-            loss: EARLY_LOSS,
+            loss: Some(EARLY_LOSS),
         },
         Setting {
             name: "eq24-adaptive",
@@ -165,7 +174,7 @@ pub fn settings() -> Vec<Setting> {
             params: json!({}),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "paper-pc",
@@ -174,7 +183,7 @@ pub fn settings() -> Vec<Setting> {
             params: json!({ "n_pc": 25 }),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "kalman",
@@ -183,7 +192,7 @@ pub fn settings() -> Vec<Setting> {
             params: json!({}),
             depth_in_l: DepthInL::Estimated,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
         Setting {
             name: "eq24-gated-desired",
@@ -192,7 +201,16 @@ pub fn settings() -> Vec<Setting> {
             params: gated.clone(),
             depth_in_l: DepthInL::Desired,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
+        },
+        Setting {
+            name: "eq24-gated-desired-no-loss",
+            label: "paper-eq24, 2 % gate, desired depth Z* in L, without a loss",
+            estimator: "paper-eq24",
+            params: gated.clone(),
+            depth_in_l: DepthInL::Desired,
+            initialisation: None,
+            loss: None,
         },
         Setting {
             name: "eq24-gated-true",
@@ -201,7 +219,7 @@ pub fn settings() -> Vec<Setting> {
             params: gated,
             depth_in_l: DepthInL::True,
             initialisation: None,
-            loss: PAPER_LOSS,
+            loss: Some(PAPER_LOSS),
         },
     ]
 }
@@ -417,8 +435,8 @@ fn spec_for(setting: &Setting, seed: u64) -> Result<CheckedRunSpec, ExperimentEr
     };
     let sensors = SensorConfig { pixel_sigma: 2.0, odometry_sigma: 0.05, ..SensorConfig::default() };
     let shift = scenario.initialisation_duration();
-    let (start, end) = setting.loss;
-    let losses = LossSchedule { windows: vec![LossWindow { start: start + shift, end: end + shift, points: None }] };
+    let windows = setting.loss.map(|(start, end)| LossWindow { start: start + shift, end: end + shift, points: None });
+    let losses = LossSchedule { windows: windows.into_iter().collect() };
     RunSpec { scenario, sensors, losses, seed, run: 0 }
         .check()
         .map_err(|source| ExperimentError::Core { case: setting.name.to_string(), source })
@@ -596,8 +614,8 @@ pub struct RunTrace {
     pub run: u64,
     /// Seed of the run's noise.
     pub seed: u64,
-    /// The loss window, task time, s.
-    pub loss: (f64, f64),
+    /// The loss window, task time, s (`None` without a loss).
+    pub loss: Option<(f64, f64)>,
     /// Time of each sample.
     pub time_s: Vec<f64>,
     /// `||s_true - s*||` over all points, px.
@@ -817,6 +835,33 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
             ),
         ));
     }
+    let pairs = [("eq24-gated", "eq24-gated-no-loss"), ("eq24-gated-desired", "eq24-gated-desired-no-loss")];
+    let compared: Vec<(String, f64)> = pairs
+        .iter()
+        .filter_map(|(with, without)| Some((at(with, 40.0)?, at(without, 20.0)?, at(without, 40.0)?)))
+        .map(|(w, n20, n40)| {
+            (
+                format!(
+                    "{}: {:.0} % at 20 s and {:.0} % at 40 s without the loss ({}), {:.0} % at 40 s with it",
+                    label(w.setting),
+                    success(n20),
+                    success(n40),
+                    breakdown(n40),
+                    success(w)
+                ),
+                success(n40) - success(w),
+            )
+        })
+        .collect();
+    if let Some((_, gain)) = compared.first() {
+        out.push_str(&format!(
+            "3. *The loss causes the failures with the estimate in `L`: the same task without it succeeds.* \
+             Criterion: without the loss, at least 50 points more success at 40 s with the estimate in `L`. {}. \
+             Verdict: {}.\n",
+            compared.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join("; "),
+            verdict(*gain >= 50.0, *gain >= 20.0),
+        ));
+    }
     let consistent = ["eq24-gated-true", "eq24-gated-desired", "paper-pc", "kalman"];
     let lines: Vec<(String, f64)> = consistent
         .iter()
@@ -838,7 +883,7 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
         let all = lines.iter().all(|(_, s)| *s >= 95.0);
         let most = lines.iter().filter(|(_, s)| *s >= 95.0).count() * 2 >= lines.len();
         out.push_str(&format!(
-            "3. *Depths in `L` that agree between the points (true, `Z*`, or a filtered estimate) let the task \
+            "4. *Depths in `L` that agree between the points (true, `Z*`, or a filtered estimate) let the task \
              succeed after the same loss.* Criterion: at least 95 % success at 40 s for each. {}. Verdict: {}.\n",
             lines.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join("; "),
             verdict(all, most),
@@ -866,7 +911,7 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
             phase_suffices &= success(b40) >= 95.0;
             let pc = |e: Option<f64>| e.map_or_else(|| "-".to_string(), |e| format!("{:.1} %", 100.0 * e));
             let speed = s.initialisation.map_or(0.0, |p| p.screw[0]);
-            let when = if s.loss == PAPER_LOSS { "Fig. 5 loss" } else { "early loss" };
+            let when = if s.loss == Some(PAPER_LOSS) { "Fig. 5 loss" } else { "early loss" };
             init_lines.push(format!(
                 "{when}, phase at {speed} m/s ({:.0} estimates accepted in the phase, median): success {:.0} % -> \
                  {:.0} % at 20 s and {:.0} % -> {:.0} % at 40 s, median depth error at the onset {} -> {}, median \
@@ -887,7 +932,7 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
     }
     if !init_lines.is_empty() {
         out.push_str(&format!(
-            "4. *The paper's initialisation phase (\"as in [21]\") makes the gated estimator's loss management work.* \
+            "5. *The paper's initialisation phase (\"as in [21]\") makes the gated estimator's loss management work.* \
              Criterion: supported when one phase gives at least 95 % success at 40 s for both loss timings; partly \
              supported when one raises success by at least 10 points for both. Without -> with a 2 s lateral phase: \
              {}. The phase costs its own 2 s before the task (table above). Verdict: {}.\n",
@@ -921,11 +966,12 @@ pub fn initialisation_markdown(fractions: &[StateFractions], settings: &[Setting
             continue;
         };
         let phase = s.initialisation.map_or(0.0, |p| p.duration);
-        let when = if s.loss == PAPER_LOSS { "Fig. 5 loss" } else { "early loss" };
+        let Some((loss_start, loss_end)) = s.loss else { continue };
+        let when = if s.loss == Some(PAPER_LOSS) { "Fig. 5 loss" } else { "early loss" };
         out.push_str(&format!(
             "| paper-eq24, 2 % gate, {when} [{}, {}) s | {} | {:.0} | {:.0} % | {:.0} % | {} | {} | {} | {} | {} |\n",
-            s.loss.0,
-            s.loss.1,
+            loss_start,
+            loss_end,
             s.initialisation.map_or_else(|| "none".to_string(), |p| format!("{} s at {} m/s", p.duration, p.screw[0])),
             a.median_accepted_in_phase,
             success(a),

@@ -26,10 +26,12 @@ use vsloss_experiments::output::write_atomic;
 const SEED: u64 = 20100503;
 
 /// The settings of the CDF figure, with their legend labels: one per estimator and per
-/// depth-in-`L` setting, on the Fig. 5 loss without a phase.
-const CDF_SETTINGS: [(&str, &str); 7] = [
+/// depth-in-`L` setting, on the Fig. 5 loss without a phase, and the gated estimate without
+/// the loss for reference.
+const CDF_SETTINGS: [(&str, &str); 8] = [
     ("eq24-printed", "eq. 24 as printed"),
     ("eq24-gated", "eq. 24, 2 % gate (Fig. 5)"),
+    ("eq24-gated-no-loss", "eq. 24, 2 % gate, no loss"),
     ("eq24-adaptive", "paper-eq24-adaptive"),
     ("paper-pc", "paper-pc"),
     ("kalman", "kalman"),
@@ -46,9 +48,10 @@ fn checked_figure(name: &str, svg: Result<String, FigureError>) -> Result<(Strin
 }
 
 /// The example of `state`: the first run in that end state, at 20 s before 40 s, in the
-/// Fig. 5 setting before the others.
+/// Fig. 5 setting before the others with a loss.
 fn example(all: &[(Setting, SettingRuns)], state: EndState) -> Option<(&Setting, &RunRow)> {
-    let (fig5, others): (Vec<_>, Vec<_>) = all.iter().partition(|(s, _)| s.name == "eq24-gated");
+    let with_loss = all.iter().filter(|(s, _)| s.loss.is_some());
+    let (fig5, others): (Vec<_>, Vec<_>) = with_loss.partition(|(s, _)| s.name == "eq24-gated");
     HORIZONS.iter().find_map(|&h| {
         fig5.iter().chain(&others).find_map(|(s, r)| {
             r.rows.iter().find(|row| row.horizon_s == h && row.end_state == state.as_str()).map(|row| (s, row))

@@ -68,7 +68,7 @@ fn horizontal(name: &str, y: f64, x: (f64, f64), style: SeriesStyle) -> Series {
 pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, FigureError> {
     let t = &trace.time_s;
     let span = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
-    let loss = vec![trace.loss];
+    let loss: Vec<(f64, f64)> = trace.loss.into_iter().collect();
 
     let mut error = panel("(a) true feature error", "task time [s]", "|s_true − s*| [px]");
     error.y_log = true;
@@ -166,16 +166,17 @@ pub fn cdf_figure(settings: &[(&str, &Setting, &SettingRuns)], runs: u64) -> Res
                 .map(|(i, (label, _, r))| {
                     let finals: Vec<f64> =
                         r.rows.iter().filter(|row| row.horizon_s == horizon).map(|row| row.final_error_px).collect();
-                    let style = if i < 5 { SeriesStyle::palette(i) } else { SeriesStyle::palette(i).dashed() };
+                    let style = if i < 6 { SeriesStyle::palette(i) } else { SeriesStyle::palette(i).dashed() };
                     Series::new(*label, cdf(&finals), style)
                 })
                 .collect();
-            chart.series.push(Series::new("1 px", vec![(SUCCESS_PX, Some(0.0)), (SUCCESS_PX, Some(1.0))], grey(true)));
+            let black = SeriesStyle::rgb(0, 0, 0).dotted().with_width(1);
+            chart.series.push(Series::new("1 px", vec![(SUCCESS_PX, Some(0.0)), (SUCCESS_PX, Some(1.0))], black));
             render_line_chart(&chart)
         })
         .collect::<Result<Vec<_>, _>>()?;
     Ok(compose(
-        &format!("Final true feature error after one loss [5, 6.5) s, 2 px, 5 % odometry, {runs} runs per setting"),
+        &format!("Final true feature error, one loss [5, 6.5) s unless marked, 2 px, 5 % odometry, {runs} runs each"),
         &panels,
         2,
     ))
@@ -203,7 +204,7 @@ fn phase_colour(s: &Setting) -> SeriesStyle {
 /// [`phase_colour`], dashed for the early loss.
 fn init_style(s: &Setting) -> SeriesStyle {
     let style = phase_colour(s);
-    if s.loss == super::PAPER_LOSS {
+    if s.loss == Some(super::PAPER_LOSS) {
         style
     } else {
         style.dashed()
@@ -215,7 +216,7 @@ fn phase_label(s: &Setting) -> String {
 }
 
 fn short_label(s: &Setting) -> String {
-    let when = if s.loss == super::PAPER_LOSS { "Fig. 5 loss" } else { "early loss" };
+    let when = if s.loss == Some(super::PAPER_LOSS) { "Fig. 5 loss" } else { "early loss" };
     format!("{when}, {}", phase_label(s))
 }
 
@@ -225,14 +226,15 @@ fn short_label(s: &Setting) -> String {
 pub fn initialisation_figure(init: &InitialisationRuns<'_>, phase_s: f64) -> Result<String, FigureError> {
     let mut panels = Vec::new();
     for (paper, name) in [(true, "(a) Fig. 5 loss"), (false, "(b) early loss")] {
-        let cases: Vec<_> = init.cases.iter().filter(|(s, _, _)| (s.loss == super::PAPER_LOSS) == paper).collect();
-        let Some((first, _, _)) = cases.first() else { continue };
+        let cases: Vec<_> =
+            init.cases.iter().filter(|(s, _, _)| (s.loss == Some(super::PAPER_LOSS)) == paper).collect();
+        let Some(loss) = cases.first().and_then(|(s, _, _)| s.loss) else { continue };
         let mut chart = panel(
-            &format!("{name} [{}, {}) s, run 0: point 0", first.loss.0, first.loss.1),
+            &format!("{name} [{}, {}) s, run 0: point 0", loss.0, loss.1),
             "task time [s] (the phase at t < 0)",
             "depth z [m]",
         );
-        chart.shaded = vec![first.loss];
+        chart.shaded = vec![loss];
         chart.x_range = Some((-phase_s, HORIZONS[0]));
         for (s, _, trace) in cases {
             let upto: Vec<usize> = (0..trace.time_s.len()).filter(|&k| trace.time_s[k] <= HORIZONS[0]).collect();
