@@ -1046,6 +1046,84 @@ mod tests {
 }
 
 #[cfg(test)]
+mod findings {
+    use super::*;
+
+    fn fractions_of(setting: &'static str, horizon_s: f64, counts: [usize; 8]) -> StateFractions {
+        StateFractions {
+            setting,
+            horizon_s,
+            runs: counts.iter().sum(),
+            counts,
+            median_final_error_px: 1.0,
+            median_time_to_1px_s: Some(15.0),
+            never_within_1px: counts.iter().sum::<usize>() - counts[0],
+            median_accepted: 1.0,
+            median_accepted_in_phase: 0.0,
+            median_onset_depth_error: Some(0.076),
+            median_reconstruction_px: Some(2.37),
+        }
+    }
+
+    /// The verdicts follow the stated criteria: 73 unstable + 2 slow of 75 failures at
+    /// 20 s and 75 of 75 at 40 s with equal success is supported; failures that are
+    /// mostly still converging at 20 s and gone at 40 s are not.
+    #[test]
+    fn the_mechanism_verdict_follows_its_criterion() {
+        let all = settings();
+        let unstable = [
+            fractions_of("eq24-gated", 20.0, [25, 0, 73, 2, 0, 0, 0, 0]),
+            fractions_of("eq24-gated", 40.0, [25, 0, 75, 0, 0, 0, 0, 0]),
+        ];
+        let md = findings_markdown(&unstable, &all);
+        assert!(
+            md.contains("At 20 s 75 of 100 fail: 73 unstable, 2 slow; at 40 s 75 of 100 fail: 75 unstable."),
+            "{md}"
+        );
+        assert!(md.contains("Success 25 % and 25 %. Verdict: **supported**."), "{md}");
+        let converging = [
+            fractions_of("eq24-gated", 20.0, [25, 0, 5, 0, 0, 0, 70, 0]),
+            fractions_of("eq24-gated", 40.0, [95, 0, 5, 0, 0, 0, 0, 0]),
+        ];
+        let md = findings_markdown(&converging, &all);
+        assert!(md.contains("Success 25 % and 95 %. Verdict: **not supported**."), "{md}");
+    }
+
+    /// The time columns of the initialisation table: task time, and run time with the
+    /// phase's 2 s added.
+    #[test]
+    fn the_initialisation_table_adds_the_phase_to_the_run_time() {
+        let all = settings();
+        let f = [fractions_of("eq24-gated-init", 20.0, [49, 0, 51, 0, 0, 0, 0, 0]), {
+            let mut f = fractions_of("eq24-gated-init", 40.0, [57, 0, 43, 0, 0, 0, 0, 0]);
+            f.median_time_to_1px_s = Some(17.35);
+            f
+        }];
+        let md = initialisation_markdown(&f, &all);
+        let row = md.lines().find(|l| l.contains("2 s at 0.25 m/s")).expect("the phase's row");
+        assert!(row.contains("| 49 % | 57 % | 7.6 % | 2.37 | 17.35 | 19.35 | 43 % |"), "{row}");
+    }
+}
+
+#[cfg(test)]
+mod determinism {
+    use super::*;
+
+    /// The same seed gives the same CSV bytes with one thread and with two.
+    #[test]
+    fn rows_do_not_depend_on_the_thread_count() {
+        let registry = Registry::builtin();
+        let all = settings();
+        let gated = all.iter().find(|s| s.name == "eq24-gated").unwrap();
+        let csv_with = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| runs_csv(&run_setting(&registry, gated, 7, 4).unwrap().rows).unwrap())
+        };
+        assert_eq!(csv_with(1), csv_with(2));
+    }
+}
+
+#[cfg(test)]
 mod classified {
     use super::*;
     use crate::figures::check_svg;
