@@ -300,6 +300,9 @@ struct Trace {
     loss_count: usize,
     /// Largest `|z_held / z_true - 1|` at the first lost sample.
     onset_depth_error: Option<f64>,
+    /// Points without a held depth (never an accepted estimate) on the last sample before
+    /// the loss: their prediction starts from `Z*`.
+    unestimated_before_loss: usize,
     /// First sample of the task (after any initialisation phase).
     task_start: usize,
     /// Estimates accepted during the initialisation phase (all points).
@@ -323,6 +326,7 @@ impl Trace {
             loss_sq_error: 0.0,
             loss_count: 0,
             onset_depth_error: None,
+            unestimated_before_loss: 0,
             task_start,
             accepted_in_phase: 0,
         }
@@ -362,6 +366,9 @@ impl Observer for Trace {
             None => f64::INFINITY,
         });
         self.true_error_norm_px.push(sq.sqrt());
+        if !view.image_lost && self.onset_depth_error.is_none() {
+            self.unestimated_before_loss = view.points.iter().filter(|p| p.held_depth.is_none()).count();
+        }
         if view.image_lost {
             for p in view.points {
                 if let (Some(cur), Some(truth)) = (p.current, p.true_pixel) {
@@ -422,6 +429,9 @@ pub struct RunRow {
     pub accepted_in_phase: u64,
     /// Largest relative error of a held depth when the loss starts.
     pub onset_depth_error: Option<f64>,
+    /// Points that had no accepted estimate before the loss (their prediction starts from
+    /// `Z*`); empty without a loss.
+    pub unestimated_before_loss: Option<usize>,
     /// RMS reconstruction error over the loss (per coordinate), px.
     pub loss_reconstruction_rms_px: Option<f64>,
 }
@@ -597,6 +607,7 @@ fn classify(setting: &Setting, run: u64, sim: &Simulated, spec: &CheckedRunSpec)
             accepted_estimates: sim.accepted_estimates,
             accepted_in_phase: trace.accepted_in_phase,
             onset_depth_error: trace.onset_depth_error,
+            unestimated_before_loss: trace.onset_depth_error.map(|_| trace.unestimated_before_loss),
             loss_reconstruction_rms_px: (trace.loss_count > 0)
                 .then(|| (trace.loss_sq_error / (2.0 * trace.loss_count as f64)).sqrt()),
         });
@@ -685,6 +696,14 @@ pub struct StateFractions {
     pub median_onset_depth_error: Option<f64>,
     /// Median RMS reconstruction error over the loss, px.
     pub median_reconstruction_px: Option<f64>,
+    /// Failing runs in which some point had no accepted estimate before the loss.
+    pub failing_unestimated: usize,
+    /// Successful runs in which some point had no accepted estimate before the loss.
+    pub succeeding_unestimated: usize,
+    /// Median spread of `z_L / z_true - 1` over the points at the horizon, failing runs.
+    pub median_spread_failing: Option<f64>,
+    /// The same over the successful runs.
+    pub median_spread_succeeding: Option<f64>,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -694,6 +713,10 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+fn unestimated(r: &RunRow) -> bool {
+    r.unestimated_before_loss.is_some_and(|n| n > 0)
 }
 
 /// Counts end states per setting and horizon, in the order of `rows`.
@@ -726,6 +749,22 @@ pub fn fractions(rows: &[RunRow]) -> Vec<StateFractions> {
                     .unwrap_or(f64::NAN),
                 median_onset_depth_error: median(sel.iter().filter_map(|r| r.onset_depth_error).collect()),
                 median_reconstruction_px: median(sel.iter().filter_map(|r| r.loss_reconstruction_rms_px).collect()),
+                failing_unestimated: sel.iter().filter(|r| r.end_state != "success" && unestimated(r)).count(),
+                succeeding_unestimated: sel.iter().filter(|r| r.end_state == "success" && unestimated(r)).count(),
+                median_spread_failing: median(
+                    sel.iter()
+                        .filter(|r| r.end_state != "success")
+                        .map(|r| r.depth_inconsistency)
+                        .filter(|v| v.is_finite())
+                        .collect(),
+                ),
+                median_spread_succeeding: median(
+                    sel.iter()
+                        .filter(|r| r.end_state == "success")
+                        .map(|r| r.depth_inconsistency)
+                        .filter(|v| v.is_finite())
+                        .collect(),
+                ),
             }
         })
         .collect()
@@ -785,6 +824,10 @@ fn breakdown(f: &StateFractions) -> String {
     }
 }
 
+fn percent(value: Option<f64>) -> String {
+    value.map_or_else(|| "-".to_string(), |v| format!("{:.1} %", 100.0 * v))
+}
+
 fn verdict(supported: bool, partly: bool) -> &'static str {
     match (supported, partly) {
         (true, _) => "**supported**",
@@ -814,12 +857,22 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
             "1. *The loss-case failures of {} are an unstable (or slow) goal, not slow convergence.* \
              Criterion: at least 90 % of the failing runs have `L_hat(s*, z_L)^+ L(s*, Z*)` with an eigenvalue of \
              real part below 0.1 at both horizons, and success changes by at most 5 points from 20 to 40 s. \
-             At 20 s {}; at 40 s {}. Success {:.0} % and {:.0} %. Verdict: {}.\n",
+             At 20 s {}; at 40 s {}. Success {:.0} % and {:.0} %. At 40 s, {} of the {} failing runs had a point \
+             without any accepted estimate before the loss (its prediction starts from `Z*`), against {} of the {} \
+             successful ones: the start from `Z*` is common to all; what differs is how far the depths in `L` \
+             end up apart (spread of `z_L / z_true - 1` over the points at 40 s, median: {} failing, {} successful). \
+             Verdict: {}.\n",
             label("eq24-gated"),
             breakdown(a),
             breakdown(b),
             success(a),
             success(b),
+            b.failing_unestimated,
+            b.runs - b.counts[0],
+            b.succeeding_unestimated,
+            b.counts[0],
+            percent(b.median_spread_failing),
+            percent(b.median_spread_succeeding),
             verdict(share(a) >= 0.9 && share(b) >= 0.9 && same, share(a) >= 0.5 && share(b) >= 0.5),
         ));
     }
@@ -1062,6 +1115,10 @@ mod findings {
             median_accepted_in_phase: 0.0,
             median_onset_depth_error: Some(0.076),
             median_reconstruction_px: Some(2.37),
+            failing_unestimated: 0,
+            succeeding_unestimated: 0,
+            median_spread_failing: Some(0.106),
+            median_spread_succeeding: None,
         }
     }
 
@@ -1080,13 +1137,15 @@ mod findings {
             md.contains("At 20 s 75 of 100 fail: 73 unstable, 2 slow; at 40 s 75 of 100 fail: 75 unstable."),
             "{md}"
         );
-        assert!(md.contains("Success 25 % and 25 %. Verdict: **supported**."), "{md}");
+        assert!(md.contains("Success 25 % and 25 %. At 40 s, 0 of the 75 failing runs"), "{md}");
+        assert!(md.contains("against 0 of the 25 successful ones"), "{md}");
+        assert!(md.contains("median: 10.6 % failing, - successful). Verdict: **supported**."), "{md}");
         let converging = [
             fractions_of("eq24-gated", 20.0, [25, 0, 5, 0, 0, 0, 70, 0]),
             fractions_of("eq24-gated", 40.0, [95, 0, 5, 0, 0, 0, 0, 0]),
         ];
         let md = findings_markdown(&converging, &all);
-        assert!(md.contains("Success 25 % and 95 %. Verdict: **not supported**."), "{md}");
+        assert!(md.contains("Success 25 % and 95 %.") && md.contains("Verdict: **not supported**."), "{md}");
     }
 
     /// The time columns of the initialisation table: task time, and run time with the
