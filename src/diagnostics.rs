@@ -19,10 +19,11 @@
 
 use nalgebra::{DMatrix, Matrix6};
 
+use crate::camera::Pixel;
 use crate::feature::PointFeature;
 use crate::ibvs::DepthInL;
 use crate::scenario::Goal;
-use crate::simulation::{Observer, SampleView};
+use crate::simulation::{CheckedRunSpec, Observer, PointState, SampleView};
 
 /// Singular values below this fraction of the largest count as zero for the rank and
 /// the pseudo-inverse (the same cut-off as the control law's SVD fallback).
@@ -165,17 +166,97 @@ pub struct DiagnosticsRow {
     pub screw_norm: f64,
 }
 
-/// An [`Observer`] that computes the servo diagnostics at every sample it is given.
+/// What the servo diagnostics of a run need besides each sample's points: the
+/// depth-in-`L` mode, the true camera's focal length and the goal.
 ///
 /// The true interaction matrix uses the true camera's focal length for the true
 /// features; `L_hat` uses the focal length the robot believes. With a focal error the two
 /// normalisations differ, and the eigenvalues then describe `L_hat^+ L` as each side
 /// sees it (an approximation of the loop's linearisation).
-#[derive(Debug, Clone)]
-pub struct ServoObserver {
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServoContext {
     mode: DepthInL,
     true_focal: f64,
     goal: Goal,
+}
+
+/// One point of one sample as the simulation or its records hold it (pixels from the
+/// principal point, metres).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplePoint {
+    /// The feature the controller uses.
+    pub current: Option<Pixel>,
+    /// The depth that entered `L`.
+    pub depth_in_l: Option<f64>,
+    /// The noise-free feature.
+    pub true_pixel: Option<Pixel>,
+    /// The true depth.
+    pub true_depth: f64,
+}
+
+impl From<&PointState> for SamplePoint {
+    fn from(p: &PointState) -> Self {
+        SamplePoint { current: p.current, depth_in_l: p.depth_in_l, true_pixel: p.true_pixel, true_depth: p.true_depth }
+    }
+}
+
+impl ServoContext {
+    /// A context for this depth-in-`L` mode, true focal length (px) and goal.
+    pub fn new(mode: DepthInL, true_focal: f64, goal: Goal) -> Self {
+        ServoContext { mode, true_focal, goal }
+    }
+
+    /// The context of a checked run.
+    pub fn of(spec: &CheckedRunSpec) -> Self {
+        ServoContext::new(spec.scenario.depth_in_l, spec.scenario.camera.focal, spec.goal().clone())
+    }
+
+    /// The diagnostics of one sample: its `points` (in point order), the focal length the
+    /// robot believes `f_hat` (px) and the norm of the screw computed there; `scratch` is
+    /// reused between samples.
+    pub fn diagnose(
+        &self,
+        (sample, time): (usize, f64),
+        points: impl Iterator<Item = SamplePoint> + Clone,
+        f_hat: f64,
+        screw_norm: f64,
+        scratch: &mut Vec<DiagnosticPoint>,
+    ) -> DiagnosticsRow {
+        scratch.clear();
+        for (i, p) in points.clone().enumerate() {
+            let (Some(cur), Some(z), Some(truth), Some(star), Some(&z_star)) =
+                (p.current, p.depth_in_l, p.true_pixel, self.goal.features.get(i), self.goal.depths.get(i))
+            else {
+                continue;
+            };
+            scratch.push(DiagnosticPoint {
+                s: [cur.x / f_hat, cur.y / f_hat],
+                s_star: [star.x / f_hat, star.y / f_hat],
+                z_used: z,
+                z_star,
+                s_true: [truth.x / self.true_focal, truth.y / self.true_focal],
+                z_true: p.true_depth,
+            });
+        }
+        let goal = &self.goal.features;
+        let measured = points.clone().zip(goal).filter_map(|(p, g)| Some(p.current?.distance(g)));
+        let truth = points.zip(goal).filter_map(|(p, g)| Some(p.true_pixel?.distance(g)));
+        DiagnosticsRow {
+            sample,
+            time,
+            servo: servo_diagnostics(scratch, self.mode),
+            measured_error_px: norm(measured),
+            true_error_px: norm(truth),
+            screw_norm,
+        }
+    }
+}
+
+/// An [`Observer`] that computes the servo diagnostics at every sample it is given
+/// ([`ServoContext::diagnose`]).
+#[derive(Debug, Clone)]
+pub struct ServoObserver {
+    context: ServoContext,
     scratch: Vec<DiagnosticPoint>,
     /// One row per observed sample.
     pub rows: Vec<DiagnosticsRow>,
@@ -184,7 +265,7 @@ pub struct ServoObserver {
 impl ServoObserver {
     /// An observer for a run with this depth-in-`L` mode, true focal length (px) and goal.
     pub fn new(mode: DepthInL, true_focal: f64, goal: Goal) -> Self {
-        ServoObserver { mode, true_focal, goal, scratch: Vec::new(), rows: Vec::new() }
+        ServoObserver { context: ServoContext::new(mode, true_focal, goal), scratch: Vec::new(), rows: Vec::new() }
     }
 }
 
@@ -195,34 +276,14 @@ fn norm(values: impl Iterator<Item = f64>) -> Option<f64> {
 
 impl Observer for ServoObserver {
     fn observe(&mut self, view: &SampleView<'_>) {
-        let f_hat = view.focal;
-        self.scratch.clear();
-        for (i, p) in view.points.iter().enumerate() {
-            let (Some(cur), Some(z), Some(truth), Some(star), Some(&z_star)) =
-                (p.current, p.depth_in_l, p.true_pixel, self.goal.features.get(i), self.goal.depths.get(i))
-            else {
-                continue;
-            };
-            self.scratch.push(DiagnosticPoint {
-                s: [cur.x / f_hat, cur.y / f_hat],
-                s_star: [star.x / f_hat, star.y / f_hat],
-                z_used: z,
-                z_star,
-                s_true: [truth.x / self.true_focal, truth.y / self.true_focal],
-                z_true: p.true_depth,
-            });
-        }
-        let goal = &self.goal.features;
-        let measured = view.points.iter().zip(goal).filter_map(|(p, g)| Some(p.current?.distance(g)));
-        let truth = view.points.iter().zip(goal).filter_map(|(p, g)| Some(p.true_pixel?.distance(g)));
-        self.rows.push(DiagnosticsRow {
-            sample: view.sample,
-            time: view.time,
-            servo: servo_diagnostics(&self.scratch, self.mode),
-            measured_error_px: norm(measured),
-            true_error_px: norm(truth),
-            screw_norm: view.screw.norm(),
-        });
+        let row = self.context.diagnose(
+            (view.sample, view.time),
+            view.points.iter().map(SamplePoint::from),
+            view.focal,
+            view.screw.norm(),
+            &mut self.scratch,
+        );
+        self.rows.push(row);
     }
 }
 

@@ -207,6 +207,14 @@ pub trait DepthEstimator: Send {
     fn stats(&self) -> EstimatorStats {
         EstimatorStats::default()
     }
+
+    /// Per point, the depth the last [`update`](DepthEstimator::update) computed before the
+    /// estimator's own acceptance rule judged it (`None` where it computed none), so
+    /// records can show what a rejected estimate would have been. Empty (the default)
+    /// for an estimator without such a rule.
+    fn pre_gate_depths(&self) -> &[Option<f64>] {
+        &[]
+    }
 }
 
 #[cfg(test)]

@@ -95,6 +95,9 @@ pub struct PointState {
     pub source: FeatureSource,
     /// The estimator's output.
     pub estimate: DepthEstimate,
+    /// The depth the estimator computed before its acceptance rule, if it reports one
+    /// ([`DepthEstimator::pre_gate_depths`]; finite values only).
+    pub pre_gate_depth: Option<f64>,
     /// The depth Algorithm 1 holds (`d_k`): estimate, or prediction.
     pub held_depth: Option<f64>,
     /// The depth that entered `L`, m (NaN-free: `None` when the point is not in `L`).
@@ -338,6 +341,7 @@ pub fn simulate(
             current: None,
             source: FeatureSource::Missing,
             estimate: DepthEstimate::Missing(NoEstimate::TooFewFrames),
+            pre_gate_depth: None,
             held_depth: None,
             depth_in_l: None,
         };
@@ -381,6 +385,7 @@ pub fn simulate(
         let obs = Observation { sample: k, time, features: &measured, odometry: &odo_pose, screw: &measured_screw };
         estimator.update(&obs, &mut estimates);
         let focal_pred = estimator.refined_focal().filter(|f| f.is_finite() && *f > 0.0).unwrap_or(f_hat);
+        let pre_gate = estimator.pre_gate_depths();
 
         // 3. Algorithm 1.
         let step = prev_odo_pose.relative_to(&odo_pose);
@@ -401,6 +406,7 @@ pub fn simulate(
             };
             let propagated = previous.and_then(|prev| predict_feature(&step, focal_pred, &prev));
             p.estimate = est;
+            p.pre_gate_depth = pre_gate.get(i).copied().flatten().filter(|z| z.is_finite());
             p.measured = measured[i];
             match measured[i] {
                 Some(px) => {

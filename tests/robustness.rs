@@ -55,7 +55,7 @@ fn run_with(spec: &RunSpec, est: &mut dyn DepthEstimator) -> (RunOutcome, RunRec
 /// numeric field is finite (missing values are empty fields).
 fn assert_csv_finite(rec: &RunRecorder) -> String {
     let mut bytes = Vec::new();
-    write_csv(&rec.rows, &mut bytes).unwrap();
+    write_csv(&rec.rows, None, &mut bytes).unwrap();
     let text = String::from_utf8(bytes).unwrap();
     assert_text_finite("records.csv", &text);
     for line in text.lines().skip(1) {

@@ -33,9 +33,10 @@
 //! feature into the estimator's loop. Without FMA (not enabled, and Rust never contracts)
 //! the AVX2 and the baseline code give the same bits.
 //!
-//! **Pre-gate values.** [`Windowed::last_candidate`] gives, per point, the depth the last
-//! solve produced before the degeneracy rule judged it, so a figure can show what a
-//! rejected estimate would have been.
+//! **Pre-gate values.** [`Windowed::last_candidate`] (and
+//! [`DepthEstimator::pre_gate_depths`]) gives, per point, the depth the last update's
+//! solve produced before the degeneracy rule judged it, so records and figures can show
+//! what a rejected estimate would have been.
 //!
 //! **Adopting it.** An iterative estimator fits too. robust-huber implements
 //! [`WindowSolve`] itself: both functions fill its residual terms (from the columns, or
@@ -351,8 +352,9 @@ impl<S: WindowSolve> Windowed<S> {
         &self.solver
     }
 
-    /// Per point, the depth of its last solve before the degeneracy rule (`None` before
-    /// the first solve), whether that solve was accepted or rejected.
+    /// Per point, the depth its solve produced at the last update, before the degeneracy
+    /// rule, whether accepted or rejected (`None` where the point was not solved then, or
+    /// its solve failed).
     pub fn last_candidate(&self) -> &[Option<f64>] {
         &self.last_candidate
     }
@@ -395,6 +397,7 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
             WindowView::Aligned => self.window.update_shared(obs.odometry),
             WindowView::Slices => self.window.update_relative(obs.odometry),
         }
+        self.last_candidate.fill(None);
         for (i, (slot, feature)) in out.iter_mut().zip(obs.features).enumerate() {
             let now = match admit(&mut self.stats, *feature, self.window.len(i), self.min_frames) {
                 Ok(now) => now,
@@ -424,6 +427,10 @@ impl<S: WindowSolve> DepthEstimator for Windowed<S> {
             };
         }
         self.window.push(obs.sample, obs.odometry, obs.features);
+    }
+
+    fn pre_gate_depths(&self) -> &[Option<f64>] {
+        &self.last_candidate
     }
 
     fn stats(&self) -> EstimatorStats {
@@ -487,5 +494,21 @@ mod tests {
         let stats = est.stats();
         // Samples 10 and 11 have full windows: 2 solves per point.
         assert_eq!((stats.attempts, stats.rejected_other, stats.rejected_degenerate), (8, 8, 0));
+    }
+
+    /// The pre-gate depths are those of the last update: a point unmeasured there has none.
+    #[test]
+    fn pre_gate_depths_are_those_of_the_last_update() {
+        let (camera, mut track) = vsloss_core::synthetic::demo_track(12);
+        track[11].features[2] = None;
+        let mut est =
+            PaperEq24::new(PaperEq24Config { n_pc: 10, ..Default::default() }, &demo_context(camera.focal)).unwrap();
+        feed(&mut est, &track);
+        let pre_gate = est.pre_gate_depths();
+        assert_eq!(pre_gate, est.last_candidate());
+        assert!(pre_gate[2].is_none());
+        for i in [0, 1, 3] {
+            assert!((pre_gate[i].unwrap() - track[11].depths[i]).abs() < 1e-9);
+        }
     }
 }

@@ -205,6 +205,9 @@ impl DepthEstimator for TimedEstimator<'_> {
     fn stats(&self) -> EstimatorStats {
         self.inner.stats()
     }
+    fn pre_gate_depths(&self) -> &[Option<f64>] {
+        self.inner.pre_gate_depths()
+    }
 }
 
 struct BlockObserver<'a> {

@@ -8,6 +8,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use vsloss_core::diagnostics::ServoContext;
 use vsloss_core::record::{write_csv, RunRecorder};
 
 use crate::config::Experiment;
@@ -96,7 +97,8 @@ impl RecordStage {
     ) -> Result<(), ExperimentError> {
         let path = dest.out_dir.join(records_file(exp, case));
         let mut f = AtomicFile::create(&path)?;
-        write_csv(&rec.rows, &mut f).map_err(|e| ExperimentError::io(&path, e))?;
+        let servo = ServoContext::of(&exp.cases[case].spec);
+        write_csv(&rec.rows, Some(&servo), &mut f).map_err(|e| ExperimentError::io(&path, e))?;
         self.files.push((case, f.finish()?));
         if engine::figure_record_cases(exp).contains(&case) {
             self.drawn.push((case, rec));

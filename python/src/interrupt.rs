@@ -60,6 +60,9 @@ impl DepthEstimator for Interruptible {
     fn stats(&self) -> EstimatorStats {
         self.0.stats()
     }
+    fn pre_gate_depths(&self) -> &[Option<f64>] {
+        self.0.pre_gate_depths()
+    }
 }
 
 /// A checked spec whose estimators are [`Interruptible`].

@@ -13,7 +13,9 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use vsloss_core::diagnostics::ServoContext;
 use vsloss_core::record::{write_csv, RunRecorder};
+use vsloss_core::simulation::CheckedRunSpec;
 use vsloss_core::ObserverMode;
 use vsloss_estimators::{EstimatorError, Registry};
 use vsloss_experiments::config::{self, Experiment};
@@ -159,16 +161,16 @@ fn run_experiment(
     d.set_item("series_csv", series)?;
     let recs = PyDict::new(py);
     for (i, rec) in &records {
-        recs.set_item(&exp.cases[*i].name, records_text(rec)?)?;
+        recs.set_item(&exp.cases[*i].name, records_text(rec, &exp.cases[*i].spec)?)?;
     }
     d.set_item("records_csv", recs)?;
     d.set_item("files", files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>())?;
     Ok(d.unbind())
 }
 
-fn records_text(rec: &RunRecorder) -> PyResult<String> {
+fn records_text(rec: &RunRecorder, spec: &CheckedRunSpec) -> PyResult<String> {
     let mut bytes = Vec::new();
-    write_csv(&rec.rows, &mut bytes).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    write_csv(&rec.rows, Some(&ServoContext::of(spec)), &mut bytes).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     String::from_utf8(bytes).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
@@ -237,7 +239,7 @@ fn _simulate(
     })?
     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     let json = serde_json::to_string(&outcome).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    Ok((records_text(&rec)?, json))
+    Ok((records_text(&rec, &spec)?, json))
 }
 
 /// Replays one log (a path, or log text when `is_text`) with an estimator dict
