@@ -154,6 +154,10 @@ pub enum FigureSpec {
         /// Point index.
         #[serde(default)]
         point: usize,
+        /// Small multiples: one panel per listed point, in one picture (`point` is then
+        /// unused); empty: the single `point`.
+        #[serde(default)]
+        points: Vec<usize>,
     },
     /// Real and reconstructed feature coordinates against time (Fig. 5(b), 5(d)).
     FeaturesTime {
@@ -340,7 +344,12 @@ impl FigureSpec {
                     }
                 }
             }
-            FigureSpec::DepthTime { case: c, point, .. } => point_ok(case(c, "case")?, *point)?,
+            FigureSpec::DepthTime { case: c, point, points, .. } => {
+                let c = case(c, "case")?;
+                for p in std::iter::once(point).chain(points) {
+                    point_ok(c, *p)?;
+                }
+            }
             FigureSpec::DepthMean { cases: cs, point, .. }
             | FigureSpec::DepthBand { cases: cs, point, .. }
             | FigureSpec::DepthVariance { cases: cs, point, .. }

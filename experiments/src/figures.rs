@@ -24,11 +24,13 @@
 //! Text widths are only estimated (the SVG backend has no font metrics), so layouts reserve
 //! room generously from a conservative per-character estimate.
 
+mod fig5;
 mod heatmap;
 mod image_plane;
 mod line;
 mod trajectory3d;
 
+pub use fig5::{render_panel_chart, simple_rotations, PanelChart};
 pub use heatmap::{render_heatmap, Heatmap};
 pub use image_plane::{render_image_plane_chart, ImagePlaneChart, TrajectorySet};
 pub use line::{render_line_chart, Band, LineChart, Series};

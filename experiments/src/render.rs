@@ -9,8 +9,9 @@ use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
 use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
-    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, Band, CameraPose, Heatmap,
-    ImagePlaneChart, LineChart, Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
+    render_heatmap, render_image_plane_chart, render_line_chart, render_panel_chart, render_trajectory3d_chart,
+    simple_rotations, Band, CameraPose, Heatmap, ImagePlaneChart, LineChart, PanelChart, Path3d, Series, SeriesColor,
+    SeriesStyle, Trajectory3dChart, TrajectorySet,
 };
 use crate::results::CaseReport;
 
@@ -76,64 +77,20 @@ pub fn figure(
 ) -> Result<String, ExperimentError> {
     let file = spec.file();
     match spec {
-        FigureSpec::DepthTime { title, case, point, .. } => {
+        FigureSpec::DepthTime { title, case, point, points, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
-            let rows = point_rows(rec, *point);
-            let truth: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, Some(r.true_depth))).collect();
-            let est: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.estimate.depth())).collect();
-            let held: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.held_depth)).collect();
-            let pred: Vec<(f64, Option<f64>)> = rows
-                .iter()
-                .map(|r| (r.time, if r.source == FeatureSource::Predicted { r.held_depth } else { None }))
-                .collect();
-            // Accepted: a valid estimate. Rejected: an estimate was attempted (measured,
-            // full window) and refused by the estimator's rules.
-            let accepted = rows.iter().filter(|r| r.estimate.depth().is_some()).count();
-            let rejected = rows
-                .iter()
-                .filter(|r| {
-                    matches!(
-                        r.estimate,
-                        DepthEstimate::Missing(
-                            NoEstimate::DegenerateMotion
-                                | NoEstimate::Rejected
-                                | NoEstimate::SolverFailure
-                                | NoEstimate::Invalid
-                        )
-                    )
-                })
-                .count();
-            let mut series = vec![
-                Series::new("real depth", truth, SeriesStyle::rgb(0, 0, 0).with_width(2)),
-                Series::new(
-                    "depth held by Algorithm 1 (used by the predictor and L)",
-                    held,
-                    SeriesStyle::palette(0).with_width(2),
-                ),
-                Series::new(
-                    format!("{} estimates: {accepted} accepted, {rejected} rejected", c.estimator.name),
-                    est,
-                    SeriesStyle::palette(1).markers_only(crate::figures::Marker::Circle),
-                ),
-            ];
-            let windows = loss_windows(c, Some(*point));
-            if !windows.is_empty() {
-                series.push(Series::new(
-                    "predicted, eq. 10 (image lost)",
-                    pred,
-                    SeriesStyle::palette(3).dashed().with_width(2),
-                ));
+            if points.is_empty() {
+                let mut chart = depth_panel(rec, c, *point);
+                chart.title = title.clone().unwrap_or_else(|| format!("depth of point {point}, {}", c.label));
+                return render_line_chart(&chart).map_err(|e| fig_err(file, e));
             }
-            let chart = LineChart {
-                title: title.clone().unwrap_or_else(|| format!("depth of point {point}, {}", c.label)),
-                x_label: "time [s]".into(),
-                y_label: format!("depth z of point {point} [m]"),
-                series,
-                shaded: windows,
-                y_range: depth_range(rows.iter().map(|r| r.true_depth)),
-                ..LineChart::default()
+            let chart = PanelChart {
+                title: title.clone().unwrap_or_else(|| format!("depth of each point, {}", c.label)),
+                panels: points.iter().map(|&p| depth_panel(rec, c, p)).collect(),
+                columns: 2,
+                panel_size: PANEL_SIZE,
             };
-            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+            render_panel_chart(&chart).map_err(|e| fig_err(file, e))
         }
         FigureSpec::ReconstructionError { title, case, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
@@ -166,7 +123,7 @@ pub fn figure(
                 shaded: windows,
                 ..LineChart::default()
             };
-            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+            render_line_chart(&chart).map(|svg| simple_rotations(&svg)).map_err(|e| fig_err(file, e))
         }
         FigureSpec::FeaturesTime { title, case, time_range, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
@@ -177,7 +134,7 @@ pub fn figure(
                 for (coord, pick) in [("X", 0usize), ("Y", 1)] {
                     let get = |p: vsloss_core::Pixel| if pick == 0 { p.x } else { p.y };
                     let real: Vec<(f64, Option<f64>)> = rows.iter().map(|r| (r.time, r.true_pixel.map(get))).collect();
-                    let name = if pick == 0 { format!("point {i}: real X, Y") } else { String::new() };
+                    let name = if pick == 0 { format!("point {i}, real") } else { String::new() };
                     let mut style = SeriesStyle::palette(i);
                     if pick == 1 {
                         style = style.dotted();
@@ -201,16 +158,26 @@ pub fn figure(
                     series.push(Series::new(name, recon, SeriesStyle::rgb(0, 0, 0).dashed().with_width(2)));
                 }
             }
+            // A zoom spans the values inside its time range (5 % margin), not the whole run's.
+            let y_range = time_range.and_then(|[a, b]| {
+                let inside = series.iter().flat_map(|s| &s.points).filter(|(t, _)| (a..=b).contains(t));
+                let (lo, hi) = inside
+                    .filter_map(|(_, v)| v.filter(|v| v.is_finite()))
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+                let margin = 0.05 * (hi - lo);
+                (lo < hi).then_some((lo - margin, hi + margin))
+            });
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| format!("features, {}", c.label)),
                 x_label: "time [s]".into(),
-                y_label: "feature X (solid), Y (dotted) from the principal point [px]".into(),
+                y_label: "feature X (solid), Y (dotted) [px]".into(),
                 series,
                 shaded: loss_windows(c, None),
                 x_range: time_range.map(|[a, b]| (a, b)),
+                y_range,
                 ..LineChart::default()
             };
-            render_line_chart(&chart).map_err(|e| fig_err(file, e))
+            render_line_chart(&chart).map(|svg| simple_rotations(&svg)).map_err(|e| fig_err(file, e))
         }
         FigureSpec::ImagePlane { title, case, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
@@ -419,6 +386,100 @@ pub fn figure(
         FigureSpec::Heatmap { title, metric, x_axis, y_axis, .. } => {
             heatmap(exp, file, title.as_deref(), *metric, x_axis, y_axis, reports)
         }
+    }
+}
+
+/// One panel of a Fig. 5 small multiple, px.
+const PANEL_SIZE: (u32, u32) = (640, 420);
+
+/// Whether the estimator tried and refused: measured, full window, refused by its rules.
+fn refused(estimate: &DepthEstimate) -> bool {
+    matches!(
+        estimate,
+        DepthEstimate::Missing(
+            NoEstimate::DegenerateMotion | NoEstimate::Rejected | NoEstimate::SolverFailure | NoEstimate::Invalid
+        )
+    )
+}
+
+/// The depth of one point over the whole run, titled with its counts: the real depth,
+/// the depth Algorithm 1 holds (what the predictor and `L` use), its eq. 10 prediction
+/// in the loss windows (shaded), every value the estimator computed before its gate
+/// (refused ones light, accepted ones dark), and the values beyond the y axis at its edge.
+fn depth_panel(rec: &RunRecorder, c: &Case, point: usize) -> LineChart {
+    let rows = point_rows(rec, point);
+    let series_of =
+        |f: &dyn Fn(&Row) -> Option<f64>| -> Vec<(f64, Option<f64>)> { rows.iter().map(|r| (r.time, f(r))).collect() };
+    // From 0 m (an estimate collapsing towards the camera stays in view) to twice the
+    // largest real depth.
+    let deepest = rows.iter().map(|r| r.true_depth).filter(|z| z.is_finite()).fold(f64::NAN, f64::max);
+    let y_range = (deepest > 0.0).then_some((0.0, 2.0 * deepest));
+    let inside = |v: f64| y_range.is_none_or(|(lo, hi)| (lo..=hi).contains(&v));
+    let shown = |v: Option<f64>| v.filter(|v| inside(*v));
+    let accepted = rows.iter().filter(|r| r.estimate.depth().is_some()).count();
+    let rejected = rows.iter().filter(|r| refused(&r.estimate)).count();
+    let refused_values = series_of(&|r| r.pre_gate_depth.filter(|_| r.estimate.depth().is_none()));
+    let outside: Vec<(f64, Option<f64>)> = rows
+        .iter()
+        .filter_map(|r| {
+            let v = r.estimate.depth().or(r.pre_gate_depth).filter(|v| !inside(*v))?;
+            let (lo, hi) = y_range?;
+            Some((r.time, Some(v.clamp(lo, hi))))
+        })
+        .collect();
+    let name = &c.estimator.name;
+    let mut series = Vec::new();
+    if refused_values.iter().any(|(_, v)| v.is_some()) {
+        series.push(Series::new(
+            format!("{name} value before the gate, refused"),
+            refused_values.into_iter().map(|(t, v)| (t, shown(v))).collect(),
+            SeriesStyle::rgb(253, 174, 107).markers_only(crate::figures::Marker::Circle).with_width(1),
+        ));
+    }
+    series.push(Series::new("real depth", series_of(&|r| Some(r.true_depth)), SeriesStyle::rgb(0, 0, 0).with_width(2)));
+    series.push(Series::new(
+        "depth held by Algorithm 1 (used by the predictor and L)",
+        series_of(&|r| r.held_depth),
+        SeriesStyle::palette(0).with_width(2),
+    ));
+    // Before any estimate Algorithm 1 holds nothing: the predictor starts from Z*, and so
+    // does L with the estimated depth in it.
+    let z_star = c.spec.goal().depths.get(point).copied();
+    if rows.iter().any(|r| r.held_depth.is_none()) {
+        series.push(Series::new(
+            "Z* while no depth is held (prior of the predictor and L)",
+            series_of(&|r| z_star.filter(|_| r.held_depth.is_none())),
+            SeriesStyle::palette(0).dotted().with_width(2),
+        ));
+    }
+    let windows = loss_windows(c, Some(point));
+    if !windows.is_empty() {
+        series.push(Series::new(
+            "eq. 10 prediction (image lost)",
+            series_of(&|r| r.held_depth.filter(|_| r.source == FeatureSource::Predicted)),
+            SeriesStyle::palette(3).dashed().with_width(2),
+        ));
+    }
+    series.push(Series::new(
+        format!("{name} estimate, accepted"),
+        series_of(&|r| shown(r.estimate.depth())),
+        SeriesStyle::rgb(0, 110, 0).markers_only(crate::figures::Marker::Square).with_width(3),
+    ));
+    if !outside.is_empty() {
+        series.push(Series::new(
+            "value beyond the axis, at its edge",
+            outside,
+            SeriesStyle::rgb(0, 0, 0).markers_only(crate::figures::Marker::Triangle).with_width(1),
+        ));
+    }
+    LineChart {
+        title: format!("point {point}: {accepted} accepted, {rejected} refused"),
+        x_label: "time [s]".into(),
+        y_label: format!("depth z of point {point} [m]"),
+        series,
+        shaded: windows,
+        y_range,
+        ..LineChart::default()
     }
 }
 

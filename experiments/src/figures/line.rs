@@ -45,7 +45,7 @@ pub struct LineChart {
     /// X intervals `(start, end)` shaded in light grey, e.g. image-loss windows. Reversed
     /// intervals are accepted; non-finite ones are ignored.
     pub shaded: Vec<(f64, f64)>,
-    /// Legend label of the shaded intervals (default "image lost").
+    /// Legend label of the shaded intervals (default "image lost"; empty: no entry).
     pub shaded_label: String,
     /// Logarithmic y axis. Values `<= 0` cannot be shown on it and become gaps.
     pub y_log: bool,
@@ -189,7 +189,7 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
         .filter(|s| !s.name.is_empty())
         .map(|s| LegendEntry { label: s.name.clone(), swatch: Swatch::Line(s.style) })
         .collect();
-    if !shaded.is_empty() {
+    if !shaded.is_empty() && !chart.shaded_label.is_empty() {
         entries.push(LegendEntry { label: chart.shaded_label.clone(), swatch: Swatch::Area(SHADE_GREY, SHADE_ALPHA) });
     }
     for b in chart.bands.iter().filter(|b| !b.name.is_empty()) {
