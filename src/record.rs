@@ -73,7 +73,9 @@ impl Row {
 
 /// Column names of [`write_csv`], in order. Feature coordinates are pixels relative to the
 /// principal point (`X = f x / z`, the model's image frame), times are `k * T_e` to 1e-9 s.
-/// The columns from `pre_gate_depth_m` on are described in [`CsvRow`]'s fields.
+/// From `pre_gate_depth_m` on: the depth before the estimator's acceptance rule, the
+/// point's relative depth error in `L`, and the sample's servo diagnostics (empty without
+/// a [`ServoContext`]).
 pub const CSV_HEADER: &str = "sample,time_s,point,true_x_px_from_pp,true_y_px_from_pp,measured_x_px_from_pp,measured_y_px_from_pp,predicted_x_px_from_pp,predicted_y_px_from_pp,current_x_px_from_pp,current_y_px_from_pp,source,true_depth_m,estimate_m,estimate_variance_m2,estimate_status,held_depth_m,depth_in_l_m,image_lost,point_measured,true_x_c,true_y_c,true_z_c,true_psi,true_theta,true_phi,odo_x_c,odo_y_c,odo_z_c,odo_psi,odo_theta,odo_phi,v_x,v_y,v_z,w_x,w_y,w_z,focal,pre_gate_depth_m,depth_in_l_rel_error,l_hat_rank,l_hat_sv_min,l_hat_sv_max,eig_re_min,eig_re_max,feature_error_px,true_feature_error_px,screw_norm";
 
 /// Keeps every row of a run.
