@@ -80,13 +80,18 @@ pub fn figure(
         FigureSpec::DepthTime { title, case, point, points, .. } => {
             let (rec, c) = records(exp, file, case, recs)?;
             if points.is_empty() {
-                let mut chart = depth_panel(rec, c, *point);
+                let axis = depth_axis_top(rec, *point).map(|top| (0.0, top));
+                let mut chart = depth_panel(rec, c, *point, Counts::InLegend, axis);
                 chart.title = title.clone().unwrap_or_else(|| format!("depth of point {point}, {}", c.label));
                 return render_line_chart(&chart).map_err(|e| fig_err(file, e));
             }
+            // One y axis for all panels, so the points compare at a glance.
+            let top = points.iter().filter_map(|&p| depth_axis_top(rec, p)).fold(f64::NAN, f64::max);
+            let axis = (top > 0.0).then_some((0.0, top));
+            let panels = points.iter().map(|&p| depth_panel(rec, c, p, Counts::InTitle, axis)).collect();
             let chart = PanelChart {
                 title: title.clone().unwrap_or_else(|| format!("depth of each point, {}", c.label)),
-                panels: points.iter().map(|&p| depth_panel(rec, c, p)).collect(),
+                panels,
                 columns: 2,
                 panel_size: PANEL_SIZE,
             };
@@ -402,18 +407,33 @@ fn refused(estimate: &DepthEstimate) -> bool {
     )
 }
 
-/// The depth of one point over the whole run, titled with its counts: the real depth,
+/// The top of a depth panel's y axis, which starts at 0 m (an estimate collapsing towards
+/// the camera stays in view): the largest value drawn, within 1.5 to 2 times the largest
+/// real depth.
+fn depth_axis_top(rec: &RunRecorder, point: usize) -> Option<f64> {
+    let largest = |values: &mut dyn Iterator<Item = f64>| values.filter(|z| z.is_finite()).fold(f64::NAN, f64::max);
+    let deepest = largest(&mut rec.point(point).map(|r| r.true_depth));
+    let drawn = largest(&mut rec.point(point).flat_map(|r| [r.estimate.depth(), r.pre_gate_depth]).flatten());
+    (deepest > 0.0).then(|| (1.05 * drawn).clamp(1.5 * deepest, 2.0 * deepest))
+}
+
+/// Where a depth panel gives its counts of accepted and refused estimates.
+#[derive(Clone, Copy, PartialEq)]
+enum Counts {
+    /// As the panel's title (small multiples, one legend for all).
+    InTitle,
+    /// In the accepted estimates' legend entry (a single chart titled by its spec).
+    InLegend,
+}
+
+/// The depth of one point over the whole run, with its counts: the real depth,
 /// the depth Algorithm 1 holds (what the predictor and `L` use), its eq. 10 prediction
 /// in the loss windows (shaded), every value the estimator computed before its gate
 /// (refused ones light, accepted ones dark), and the values beyond the y axis at its edge.
-fn depth_panel(rec: &RunRecorder, c: &Case, point: usize) -> LineChart {
+fn depth_panel(rec: &RunRecorder, c: &Case, point: usize, counts: Counts, y_range: Option<(f64, f64)>) -> LineChart {
     let rows = point_rows(rec, point);
     let series_of =
         |f: &dyn Fn(&Row) -> Option<f64>| -> Vec<(f64, Option<f64>)> { rows.iter().map(|r| (r.time, f(r))).collect() };
-    // From 0 m (an estimate collapsing towards the camera stays in view) to twice the
-    // largest real depth.
-    let deepest = rows.iter().map(|r| r.true_depth).filter(|z| z.is_finite()).fold(f64::NAN, f64::max);
-    let y_range = (deepest > 0.0).then_some((0.0, 2.0 * deepest));
     let inside = |v: f64| y_range.is_none_or(|(lo, hi)| (lo..=hi).contains(&v));
     let shown = |v: Option<f64>| v.filter(|v| inside(*v));
     let accepted = rows.iter().filter(|r| r.estimate.depth().is_some()).count();
@@ -460,10 +480,14 @@ fn depth_panel(rec: &RunRecorder, c: &Case, point: usize) -> LineChart {
             SeriesStyle::palette(3).dashed().with_width(2),
         ));
     }
+    let tally = format!("{accepted} accepted, {rejected} refused");
     series.push(Series::new(
-        format!("{name} estimate, accepted"),
+        match counts {
+            Counts::InTitle => format!("{name} estimate, accepted"),
+            Counts::InLegend => format!("{name} estimate ({tally})"),
+        },
         series_of(&|r| shown(r.estimate.depth())),
-        SeriesStyle::rgb(0, 110, 0).markers_only(crate::figures::Marker::Square).with_width(3),
+        SeriesStyle::rgb(0, 110, 0).markers_only(crate::figures::Marker::Square).with_width(2),
     ));
     if !outside.is_empty() {
         series.push(Series::new(
@@ -473,7 +497,7 @@ fn depth_panel(rec: &RunRecorder, c: &Case, point: usize) -> LineChart {
         ));
     }
     LineChart {
-        title: format!("point {point}: {accepted} accepted, {rejected} refused"),
+        title: if counts == Counts::InTitle { format!("point {point}: {tally}") } else { String::new() },
         x_label: "time [s]".into(),
         y_label: format!("depth z of point {point} [m]"),
         series,

@@ -182,13 +182,16 @@ def test_a_python_estimator_equal_to_exact_ls_reproduces_exact_ls_records():
     rust = vsloss.simulate(estimator={"name": "exact-ls", "n_pc": 10}, sensors=sensors, seed=5)
     py = vsloss.simulate(estimator=ReplayOf(rust), sensors=sensors, seed=5)
     for name in rust:
-        if name == "outcome":
+        # The replay gives the estimates, not the values exact-ls computed before its gate.
+        if name in ("outcome", "pre_gate_depth_m"):
             continue
         if rust[name].dtype == float:
             assert np.array_equal(rust[name], py[name], equal_nan=True), name
         else:
             assert np.array_equal(rust[name], py[name]), name
     assert rust["outcome"]["valid_estimates"] == py["outcome"]["valid_estimates"]
+    assert np.isnan(py["pre_gate_depth_m"]).all()
+    assert (~np.isnan(rust["pre_gate_depth_m"])).sum() >= rust["outcome"]["valid_estimates"]
 
 
 class Bad:
