@@ -414,7 +414,8 @@ fn depth_axis_top(rec: &RunRecorder, point: usize) -> Option<f64> {
     let largest = |values: &mut dyn Iterator<Item = f64>| values.filter(|z| z.is_finite()).fold(f64::NAN, f64::max);
     let deepest = largest(&mut rec.point(point).map(|r| r.true_depth));
     let drawn = largest(&mut rec.point(point).flat_map(|r| [r.estimate.depth(), r.pre_gate_depth]).flatten());
-    (deepest > 0.0).then(|| (1.05 * drawn).clamp(1.5 * deepest, 2.0 * deepest))
+    // With no estimate drawn `drawn` is NaN, which `max` passes over.
+    (deepest > 0.0).then(|| (1.05 * drawn).max(1.5 * deepest).min(2.0 * deepest))
 }
 
 /// Where a depth panel gives its counts of accepted and refused estimates.
