@@ -314,6 +314,28 @@ mod tests {
         assert_eq!(sig3(-0.0123), "-0.0123");
     }
 
+    /// The README's reading of the comparison quotes intervals of `figures/compare.md` only,
+    /// and only ones that exclude zero (a difference cited as real is one).
+    #[test]
+    fn readme_reading_cites_only_intervals_of_compare_md_that_exclude_zero() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+        let md = std::fs::read_to_string(root.join("figures/compare.md")).unwrap();
+        let start = readme.find("How to read it.").expect("the README reads the comparison");
+        let end = readme[start..].find("\n## ").map_or(readme.len(), |e| start + e);
+        let reading = readme[start..end].split_whitespace().collect::<Vec<_>>().join(" ");
+        let mut cited = 0;
+        for part in reading.split('[').skip(1) {
+            let Some(inner) = part.split(']').next() else { continue };
+            let Some((lo, hi)) = inner.split_once(", ") else { continue };
+            let (Ok(lo), Ok(hi)) = (lo.parse::<f64>(), hi.parse::<f64>()) else { continue };
+            assert!(md.contains(&format!("[{inner}]")), "README interval [{inner}] is not in compare.md");
+            assert!(lo > 0.0 || hi < 0.0, "README cites [{inner}], which includes zero");
+            cited += 1;
+        }
+        assert!(cited >= 10, "only {cited} intervals cited");
+    }
+
     #[test]
     fn pooled_rmse_and_median_use_the_resampled_runs() {
         let s = [

@@ -237,6 +237,38 @@ pub enum FigureSpec {
         #[serde(default)]
         point: usize,
     },
+    /// RMSE over runs against time as small multiples for a comparison (an experiment with
+    /// an estimator axis): one column per scenario, one row per estimator group, all panels
+    /// on one log axis. Loss scenarios are scored on the held depth, errors under 1e-6 m are
+    /// drawn at it, estimators identical on every sample share a line.
+    RmsePanels {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// Scenario names (the `[[case]]` names), one column each.
+        scenarios: Vec<String>,
+        /// Estimator groups, one row each.
+        groups: Vec<EstimatorGroup>,
+        /// Point index.
+        #[serde(default)]
+        point: usize,
+    },
+    /// Box plots of the per-run RMSE of each estimator of one scenario (what the
+    /// comparison's bootstrap resamples), with the pooled RMSE marked.
+    RunRmseBox {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The scenario.
+        scenario: String,
+        /// The estimators, top to bottom; default every estimator that runs the scenario.
+        #[serde(default)]
+        estimators: Vec<String>,
+    },
     /// A summary metric against one grid axis, one line per value of another.
     SweepLines {
         /// Output file name.
@@ -274,6 +306,17 @@ pub enum FigureSpec {
     },
 }
 
+/// A row of an [`FigureSpec::RmsePanels`] figure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorGroup {
+    /// Row heading.
+    pub name: String,
+    /// Named estimators (of the `[[estimator]]` axis); those that skip a scenario are left
+    /// out of its panel.
+    pub estimators: Vec<String>,
+}
+
 impl FigureSpec {
     /// The output file name.
     pub fn file(&self) -> &str {
@@ -287,6 +330,8 @@ impl FigureSpec {
             | FigureSpec::DepthBand { file, .. }
             | FigureSpec::DepthVariance { file, .. }
             | FigureSpec::RmseTime { file, .. }
+            | FigureSpec::RmsePanels { file, .. }
+            | FigureSpec::RunRmseBox { file, .. }
             | FigureSpec::SweepLines { file, .. }
             | FigureSpec::Heatmap { file, .. } => file,
         }
@@ -326,6 +371,28 @@ impl FigureSpec {
                 Err((key.into(), format!("no grid axis `{a}`; axes: {}", axes.join(", "))))
             }
         };
+        let names = |pick: fn(&crate::config::AxisCoords) -> &str| -> Vec<&str> {
+            let mut v: Vec<&str> = Vec::new();
+            for n in cases.iter().filter_map(|c| c.axis.as_ref().map(pick)) {
+                if !v.contains(&n) {
+                    v.push(n);
+                }
+            }
+            v
+        };
+        let on_axis = |name: &str, key: &str, what: &str, pick: fn(&crate::config::AxisCoords) -> &str| {
+            let known = names(pick);
+            if known.contains(&name) {
+                Ok(())
+            } else {
+                Err((
+                    key.to_string(),
+                    format!("no {what} named `{name}` on the estimator axis; {what}s: {}", known.join(", ")),
+                ))
+            }
+        };
+        let scenario = |n: &str, key: &str| on_axis(n, key, "scenario", |a| a.scenario.as_str());
+        let estimator = |n: &str, key: &str| on_axis(n, key, "estimator", |a| a.estimator.as_str());
         match self {
             FigureSpec::Trajectory3d { case: c, .. }
             | FigureSpec::ImagePlane { case: c, .. }
@@ -350,6 +417,27 @@ impl FigureSpec {
                 }
                 for c in cs {
                     point_ok(case(c, "cases")?, *point)?;
+                }
+            }
+            FigureSpec::RmsePanels { scenarios, groups, .. } => {
+                if scenarios.is_empty() || scenarios.len() > 2 || groups.is_empty() {
+                    return Err((
+                        "scenarios".into(),
+                        "needs one or two scenarios (two panels a row keep 10 px text at 450 px) and at least one group"
+                            .into(),
+                    ));
+                }
+                for sc in scenarios {
+                    scenario(sc, "scenarios")?;
+                }
+                for e in groups.iter().flat_map(|g| &g.estimators) {
+                    estimator(e, "groups")?;
+                }
+            }
+            FigureSpec::RunRmseBox { scenario: sc, estimators, .. } => {
+                scenario(sc, "scenario")?;
+                for e in estimators {
+                    estimator(e, "estimators")?;
                 }
             }
             FigureSpec::SweepLines { x_axis, line_axis, .. } => {

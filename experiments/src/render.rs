@@ -9,8 +9,9 @@ use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
 use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
-    render_heatmap, render_image_plane_chart, render_line_chart, render_trajectory3d_chart, Band, CameraPose, Heatmap,
-    ImagePlaneChart, LineChart, Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
+    render_box_plot, render_heatmap, render_image_plane_chart, render_line_chart, render_panel_figure,
+    render_trajectory3d_chart, Band, BoxGroup, BoxPlot, CameraPose, Heatmap, ImagePlaneChart, LineChart, PanelFigure,
+    Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
 };
 use crate::results::CaseReport;
 
@@ -243,6 +244,10 @@ pub fn figure(
             let mut series = Vec::new();
             let mut truth_range = None;
             let mut clipped = (0usize, 0usize);
+            let mut outside = Vec::new();
+            // Loss cases are scored on the depth Algorithm 1 holds, which every estimator has
+            // at every sample (as the comparison table scores them).
+            let held = kind == 2 && cases.iter().any(|n| exp.cases.iter().any(|c| &c.name == n && lossy(c)));
             for (k, name) in cases.iter().enumerate() {
                 let r = report(reports, file, name)?;
                 let rows: Vec<_> = r.point(*point).collect();
@@ -259,7 +264,7 @@ pub fn figure(
                             1 => s.estimate[1],
                             // Errors under the floor (exact estimators reach 1e-15 m) are
                             // drawn at it.
-                            _ => s.error_rms.map(|e| {
+                            _ => if held { s.held_error_rms } else { s.error_rms }.map(|e| {
                                 clipped.1 += 1;
                                 if e < RMSE_FLOOR_M {
                                     clipped.0 += 1;
@@ -270,6 +275,12 @@ pub fn figure(
                         (s.time, v)
                     })
                     .collect();
+                if let (0, Some((lo, hi))) = (kind, truth_range) {
+                    outside.extend(values.iter().filter_map(|&(t, v)| {
+                        let v = v?;
+                        (v > hi || v < lo).then_some((t, Some(v.clamp(lo, hi))))
+                    }));
+                }
                 // An estimator identical to an earlier one on every sample joins its entry.
                 if let Some(same) = series.iter_mut().skip(usize::from(kind == 0)).find(|s| s.points == values) {
                     same.name = format!("{} = {}", same.name, r.label);
@@ -280,6 +291,9 @@ pub fn figure(
                     style = style.dashed();
                 }
                 series.push(Series::new(r.label.clone(), values, style));
+            }
+            if !outside.is_empty() {
+                series.push(outside_marks(outside, "mean"));
             }
             if clipped.0 > 0 {
                 // A legend line without a swatch.
@@ -297,12 +311,10 @@ pub fn figure(
                 .and_then(|n| exp.cases.iter().find(|c| &c.name == n))
                 .map_or(Vec::new(), |c| loss_windows(c, Some(*point)));
             let (default_title, y_label) = match kind {
-                0 => ("mean of the estimated depth", format!("mean estimated depth of point {point} [m]")),
-                1 => (
-                    "variance of the estimated depth",
-                    format!("variance of the estimated depth of point {point} [m²]"),
-                ),
-                _ => ("RMSE of the depth over runs", format!("depth RMSE of point {point} [m]")),
+                0 => ("mean of the estimated depth", format!("mean estimate, point {point} [m]")),
+                1 => ("variance of the estimated depth", format!("variance of the estimate, point {point} [m²]")),
+                _ if held => ("RMSE over runs of the held depth", format!("held-depth RMSE, point {point} [m]")),
+                _ => ("RMSE of the depth over runs", format!("depth RMSE, point {point} [m]")),
             };
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| default_title.to_string()),
@@ -346,16 +358,12 @@ pub fn figure(
                 series.push(Series::new(format!("{}: median, IQR band", r.label), median, SeriesStyle::palette(k + 1)));
             }
             if !outside.is_empty() {
-                series.push(Series::new(
-                    format!("median outside the axis ({} samples), at the border", outside.len()),
-                    outside,
-                    SeriesStyle::rgb(0, 0, 0).markers_only(crate::figures::Marker::Triangle),
-                ));
+                series.push(outside_marks(outside, "median"));
             }
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| "median and interquartile range of the estimated depth".into()),
                 x_label: "time [s]".into(),
-                y_label: format!("estimated depth of point {point} [m]"),
+                y_label: format!("estimate, point {point} [m]"),
                 series,
                 bands,
                 y_range: truth_range,
@@ -416,10 +424,275 @@ pub fn figure(
             let (rec, c) = records(exp, file, case, recs)?;
             trajectory(file, title.as_deref(), rec, c)
         }
+        FigureSpec::RmsePanels { title, scenarios, groups, point, .. } => {
+            rmse_panels(exp, file, title.as_deref(), scenarios, groups, *point, reports)
+        }
+        FigureSpec::RunRmseBox { title, scenario, estimators, .. } => {
+            run_rmse_box(exp, file, title.as_deref(), scenario, estimators, reports)
+        }
         FigureSpec::Heatmap { title, metric, x_axis, y_axis, .. } => {
             heatmap(exp, file, title.as_deref(), *metric, x_axis, y_axis, reports)
         }
     }
+}
+
+/// The report of a comparison cell: scenario x named estimator.
+fn cell<'a>(reports: &'a [CaseReport], scenario: &str, estimator: &str) -> Option<&'a CaseReport> {
+    reports.iter().find(|r| r.axis.as_ref().is_some_and(|a| a.scenario == scenario && a.estimator == estimator))
+}
+
+/// An estimator's colour in every comparison figure: its place on the estimator axis.
+fn colour_index(reports: &[CaseReport], estimator: &str) -> usize {
+    crate::comparison::axes(reports).1.iter().position(|e| e == estimator).unwrap_or(0)
+}
+
+/// Colours after the palette's ten, for comparisons with more estimators: dark enough to
+/// tell from the palette's.
+const MORE_COLOURS: [(u8, u8, u8); 4] = [(0, 0, 0), (0, 95, 95), (150, 0, 95), (105, 105, 0)];
+
+/// The estimator style shared by every panel of a comparison figure: palette colour `k`,
+/// then [`MORE_COLOURS`], then the palette again dashed.
+fn estimator_style(k: usize) -> SeriesStyle {
+    let n = crate::figures::PALETTE.len();
+    match k.checked_sub(n) {
+        None => SeriesStyle::palette(k),
+        Some(j) if j < MORE_COLOURS.len() => {
+            let (r, g, b) = MORE_COLOURS[j];
+            SeriesStyle::rgb(r, g, b)
+        }
+        Some(j) => SeriesStyle::palette(j - MORE_COLOURS.len()).dashed(),
+    }
+}
+
+fn rmse_panels(
+    exp: &Experiment,
+    file: &str,
+    title: Option<&str>,
+    scenarios: &[String],
+    groups: &[crate::figspec::EstimatorGroup],
+    point: usize,
+    reports: &[CaseReport],
+) -> Result<String, ExperimentError> {
+    let mut order: Vec<&str> = Vec::new();
+    for e in groups.iter().flat_map(|g| &g.estimators) {
+        if !order.contains(&e.as_str()) {
+            order.push(e);
+        }
+    }
+    // The curve of every scenario x estimator, computed once; loss scenarios on the held
+    // depth.
+    let mut clipped = (0usize, 0usize);
+    let mut labels: Vec<String> = Vec::new();
+    let mut curves: Vec<Vec<Option<Curve>>> = Vec::new();
+    for sc in scenarios {
+        let mut row = Vec::new();
+        for e in &order {
+            let Some(r) = cell(reports, sc, e) else {
+                row.push(None);
+                continue;
+            };
+            let held = lossy(&exp.cases[r.index]);
+            if !labels.iter().any(|l| l.starts_with(&format!("{sc}: "))) {
+                labels.push(format!("{sc}: {}", r.axis.as_ref().map_or("", |a| a.scenario_label.as_str())));
+            }
+            row.push(Some(
+                r.point(point)
+                    .map(|s| {
+                        let v = if held { s.held_error_rms } else { s.error_rms }.map(|v| {
+                            clipped.1 += 1;
+                            clipped.0 += usize::from(v < RMSE_FLOOR_M);
+                            v.max(RMSE_FLOOR_M)
+                        });
+                        (s.time, v)
+                    })
+                    .collect::<Vec<_>>(),
+            ));
+        }
+        curves.push(row);
+    }
+    // Estimators that would hide each other in every scenario share one line: `merged[b]`
+    // is the earlier estimator drawn for b, and whether they are equal rather than near.
+    let mut merged: Vec<Option<(usize, bool)>> = vec![None; order.len()];
+    for b in 0..order.len() {
+        merged[b] = (0..b).filter(|&a| merged[a].is_none()).find_map(|a| {
+            let pairs: Vec<_> = curves.iter().filter_map(|row| Some((row[a].as_ref()?, row[b].as_ref()?))).collect();
+            let near = !pairs.is_empty() && pairs.iter().all(|(x, y)| within(x, y, NEAR));
+            near.then(|| (a, pairs.iter().all(|(x, y)| x == y)))
+        });
+    }
+    let name = |a: usize| -> String {
+        let mut n = order[a].to_string();
+        for (b, m) in merged.iter().enumerate() {
+            if let Some((to, equal)) = m {
+                if *to == a {
+                    n = format!("{n} {} {}", if *equal { "=" } else { "≈" }, order[b]);
+                }
+            }
+        }
+        n
+    };
+    let duration = scenarios.iter().map(|s| scenario_duration(exp, s)).fold(0.0, f64::max);
+    let mut panels = Vec::new();
+    for g in groups {
+        for (i, sc) in scenarios.iter().enumerate() {
+            let mut drawn: Vec<usize> = Vec::new();
+            for e in &g.estimators {
+                let Some(k) = order.iter().position(|x| x == e) else { continue };
+                let k = merged[k].map_or(k, |m| m.0);
+                if curves[i][k].is_some() && !drawn.contains(&k) {
+                    drawn.push(k);
+                }
+            }
+            let shaded = g
+                .estimators
+                .iter()
+                .find_map(|e| cell(reports, sc, e))
+                .map_or(Vec::new(), |r| loss_windows(&exp.cases[r.index], Some(point)));
+            panels.push(LineChart {
+                title: format!("{}, {sc}", g.name),
+                x_label: "time [s]".into(),
+                y_label: "RMSE [m]".into(),
+                // Earlier lines wider, so near-equal curves drawn on top leave them visible.
+                series: drawn
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(j, &k)| {
+                        let colour = colour_index(reports, order[k]);
+                        let style = estimator_style(colour).with_width(4u32.saturating_sub(j as u32).max(2));
+                        Some(Series::new(name(k), curves[i][k].clone()?, style))
+                    })
+                    .collect(),
+                shaded,
+                y_log: true,
+                x_range: Some((0.0, duration)),
+                ..LineChart::default()
+            });
+        }
+    }
+    // One value axis for every panel, so rows and columns compare.
+    let (lo, hi) = panels
+        .iter()
+        .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().filter_map(|p| p.1)))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if lo < hi {
+        for p in &mut panels {
+            p.y_range = Some((lo / 1.5, hi * 1.5));
+        }
+    }
+    let mut notes = labels;
+    if clipped.0 > 0 {
+        notes.push(format!(
+            "{} of the values are below {RMSE_FLOOR_M:e} m and drawn at it.",
+            percent(clipped.0, clipped.1)
+        ));
+    }
+    if merged.iter().flatten().any(|m| m.1) {
+        notes.push("a = b: b equals a at every sample of every scenario here and is drawn as a.".into());
+    }
+    if merged.iter().flatten().any(|m| !m.1) {
+        notes.push(format!(
+            "a ≈ b: b is within {:.0} % of a at every sample of every scenario here (they would hide each \
+             other) and is drawn as a.",
+            100.0 * NEAR
+        ));
+    }
+    let fig = PanelFigure {
+        title: title.map_or_else(|| "RMSE of the depth over runs".to_string(), str::to_string),
+        panels,
+        columns: scenarios.len(),
+        panel_size: (640 / scenarios.len().max(1) as u32, 250),
+        notes,
+    };
+    render_panel_figure(&fig).map_err(|e| fig_err(file, e))
+}
+
+/// Samples `(time, value)` of one line.
+type Curve = Vec<(f64, Option<f64>)>;
+
+/// Relative difference under which two RMSE curves are drawn as one line.
+const NEAR: f64 = 0.01;
+
+/// Whether two series have values at the same samples, each within `rel` of the other.
+fn within(a: &[(f64, Option<f64>)], b: &[(f64, Option<f64>)], rel: f64) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(p, q)| match (p.1, q.1) {
+            (None, None) => true,
+            (Some(x), Some(y)) => (x - y).abs() <= rel * x.abs().max(y.abs()),
+            _ => false,
+        })
+}
+
+/// A share as a percentage with one decimal, `< 0.1 %` for a small non-zero share.
+fn percent(part: usize, whole: usize) -> String {
+    let p = 100.0 * part as f64 / whole.max(1) as f64;
+    if part > 0 && p < 0.05 {
+        "< 0.1 %".into()
+    } else {
+        format!("{p:.1} %")
+    }
+}
+
+fn scenario_duration(exp: &Experiment, scenario: &str) -> f64 {
+    exp.cases
+        .iter()
+        .filter(|c| c.axis.as_ref().is_some_and(|a| a.scenario == scenario))
+        .map(|c| c.spec.scenario.duration)
+        .fold(0.0, f64::max)
+}
+
+fn run_rmse_box(
+    exp: &Experiment,
+    file: &str,
+    title: Option<&str>,
+    scenario: &str,
+    estimators: &[String],
+    reports: &[CaseReport],
+) -> Result<String, ExperimentError> {
+    let names: Vec<String> = if estimators.is_empty() {
+        crate::comparison::axes(reports).1.into_iter().filter(|e| cell(reports, scenario, e).is_some()).collect()
+    } else {
+        estimators.to_vec()
+    };
+    let mut groups = Vec::new();
+    let mut held = false;
+    for e in &names {
+        let Some(r) = cell(reports, scenario, e) else { continue };
+        held = lossy(&exp.cases[r.index]);
+        let scores: Vec<_> = r.run_scores.iter().map(|s| s[usize::from(held)]).collect();
+        let (sum, n) = scores.iter().fold((0.0, 0u64), |(a, b), s| (a + s.sum_sq_m2, b + s.n));
+        groups.push(BoxGroup {
+            name: e.clone(),
+            values: scores.iter().filter_map(|s| s.rmse_m()).map(|v| v.max(RMSE_FLOOR_M)).collect(),
+            color: estimator_style(colour_index(reports, e)).color,
+            mark: (n > 0).then(|| (sum / n as f64).sqrt().max(RMSE_FLOOR_M)),
+        });
+    }
+    let window = exp.rmse_window.map_or(String::new(), |(a, b)| format!(" over [{a}, {b}] s"));
+    let plot = BoxPlot {
+        groups,
+        log: true,
+        mark_label: "RMSE pooled over runs (compare.md)".into(),
+        size: (640, 120 + 30 * names.len() as u32),
+        ..BoxPlot::new(
+            title.map_or_else(|| format!("per-run RMSE, {scenario}"), str::to_string),
+            format!("{} RMSE of a run{window} [m]", if held { "held-depth" } else { "depth" }),
+        )
+    };
+    render_box_plot(&plot).map_err(|e| fig_err(file, e))
+}
+
+/// Whether a case has image losses.
+fn lossy(c: &Case) -> bool {
+    !c.spec.losses.windows.is_empty()
+}
+
+/// Markers at the axis border for the samples of a statistic (`what`) outside the y range.
+fn outside_marks(points: Vec<(f64, Option<f64>)>, what: &str) -> Series {
+    Series::new(
+        format!("{what} outside the axis ({} samples), at the border", points.len()),
+        points,
+        SeriesStyle::rgb(0, 0, 0).markers_only(crate::figures::Marker::Triangle),
+    )
 }
 
 /// Depth errors below this are drawn at it on RMSE charts, m.

@@ -103,12 +103,12 @@ fn text_color_on(c: RGBColor) -> RGBColor {
 }
 
 /// Font size that fits `text` into a `w` x `h` px box, at most `max`; `None` if below 9.
-fn fitting_size(text: &str, w: f64, h: f64, max: f64) -> Option<f64> {
+fn fitting_size(text: &str, w: f64, h: f64, max: f64, min: f64) -> Option<f64> {
     let chars = text.chars().count().max(1) as f64;
     let by_w = (w - 6.0) * 1.24 / (CHAR_EM * chars);
     let by_h = h * 0.5 * 1.24;
     let s = max.min(by_w).min(by_h);
-    (s >= 9.0).then_some(s)
+    (s >= min).then_some(s)
 }
 
 const BAR_W: i32 = 22;
@@ -191,7 +191,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
                         ("n/a".to_string(), RGBColor(80, 80, 80))
                     }
                 };
-                if let Some(size) = fitting_size(&text, cell_w, cell_h, LEGEND_SIZE + 1.0) {
+                if let Some(size) = fitting_size(&text, cell_w, cell_h, LEGEND_SIZE + 1.0, min_font_size(w as u32)) {
                     root.draw_text(
                         &text,
                         &anchored(text_style(size, color), HPos::Center, VPos::Center),
@@ -291,7 +291,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     pub(crate) fn sample_map() -> Heatmap {

@@ -162,20 +162,19 @@ pub fn render_image_plane_chart(chart: &ImagePlaneChart) -> Result<String, Figur
         entries.push(LegendEntry { label: "image border".to_string(), swatch: Swatch::Outline(NOTE_GREY) });
     }
 
-    let (w, h) = chart.size;
+    let (legend, (w, h)) = legend_below(&entries, chart.size, &chart.title);
     let mut svg = String::new();
     let mut overlay = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err(&id))?;
         let band = draw_title(&root, &chart.title, &id)?;
-        let legend_w = if entries.is_empty() { 0 } else { legend_width(&entries, (w as f64 * 0.3) as i32) };
-        let est_plot_h = h as i32 - band - 2 * CHART_MARGIN - X_AREA;
+        let est_plot_h = h as i32 - band - 2 * CHART_MARGIN - X_AREA - legend.height();
         let target_y = tick_target(est_plot_h, 55);
         // Widening for equal aspect may add a digit to the labels: keep one character spare.
         let y_label_w =
             (image_y_ticks(y_span, target_y).max_label_width(TICK_SIZE) + text_width("0", TICK_SIZE)).min(w as i32 / 4);
-        let layout = Layout2d::new((w, h), band, y_label_w, legend_w);
+        let layout = Layout2d::new((w, h), band, y_label_w, legend.height());
         if chart.equal_aspect {
             (x_span, y_span) = equalize(x_span, y_span, layout.plot_w(), layout.plot_h());
         }
@@ -218,13 +217,13 @@ pub fn render_image_plane_chart(chart: &ImagePlaneChart) -> Result<String, Figur
             .map_err(&err)?;
         }
         drop(ctx);
-        finish_chart2d(&root, &layout, has_data, &entries, &id)?;
+        finish_chart2d(&root, &layout, has_data, (&entries, &legend), &id)?;
     }
     Ok(tidy_svg(&svg, &overlay))
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     /// Four features converging from a tilted square to a centred square, with a gap.

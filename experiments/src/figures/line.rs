@@ -30,8 +30,8 @@ impl Series {
 
 /// A 2D line chart: several series over a shared x axis (e.g. time in s).
 ///
-/// The picture has the title on top, the plot on the left and the legend in a panel to the
-/// right of the plot, so the legend never covers data.
+/// The picture has the title on top, the plot, and the legend below the x axis, so the
+/// legend never covers data; the legend adds its height to `size`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LineChart {
     /// Title printed above the plot.
@@ -56,7 +56,7 @@ pub struct LineChart {
     /// Fixed y range; default: the extent of the finite data plus a 5 % margin. Data outside
     /// a fixed range is clipped at the plot border.
     pub y_range: Option<(f64, f64)>,
-    /// Picture size in px (width, height).
+    /// Picture size in px (width, height), without the legend below the plot.
     pub size: (u32, u32),
     /// Filled y bands (e.g. interquartile ranges), drawn under the series.
     pub bands: Vec<Band>,
@@ -106,6 +106,29 @@ impl LineChart {
 /// empty, non-positive on a log axis), or data whose magnitude exceeds 1e150. A chart whose
 /// series hold no finite sample is drawn with empty axes and the note "no data".
 pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
+    render_line(chart, true)
+}
+
+/// The legend entries of a line chart: named series, the shaded intervals, named bands.
+pub(super) fn line_legend(chart: &LineChart) -> Vec<LegendEntry> {
+    let mut entries: Vec<LegendEntry> = chart
+        .series
+        .iter()
+        .filter(|s| !s.name.is_empty())
+        .map(|s| LegendEntry { label: s.name.clone(), swatch: Swatch::Line(s.style) })
+        .collect();
+    if chart.shaded.iter().any(|(a, b)| a.is_finite() && b.is_finite()) {
+        entries.push(LegendEntry { label: chart.shaded_label.clone(), swatch: Swatch::Area(SHADE_GREY, SHADE_ALPHA) });
+    }
+    for b in chart.bands.iter().filter(|b| !b.name.is_empty()) {
+        entries.push(LegendEntry { label: b.name.clone(), swatch: Swatch::Area(resolve_color(b.color), BAND_ALPHA) });
+    }
+    entries
+}
+
+/// [`render_line_chart`], with or without its legend (a panel of a figure whose legend is
+/// shared has none).
+pub(super) fn render_line(chart: &LineChart, with_legend: bool) -> Result<String, FigureError> {
     let id = chart_id("line chart", &chart.title);
     check_size(&id, chart.size)?;
 
@@ -183,36 +206,33 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
     let shaded: Vec<(f64, f64)> =
         shaded.into_iter().map(|(a, b)| (a.max(x_span.lo), b.min(x_span.hi))).filter(|(a, b)| a < b).collect();
 
-    let mut entries: Vec<LegendEntry> = chart
-        .series
-        .iter()
-        .filter(|s| !s.name.is_empty())
-        .map(|s| LegendEntry { label: s.name.clone(), swatch: Swatch::Line(s.style) })
-        .collect();
-    if !shaded.is_empty() {
-        entries.push(LegendEntry { label: chart.shaded_label.clone(), swatch: Swatch::Area(SHADE_GREY, SHADE_ALPHA) });
-    }
-    for b in chart.bands.iter().filter(|b| !b.name.is_empty()) {
-        entries.push(LegendEntry { label: b.name.clone(), swatch: Swatch::Area(resolve_color(b.color), BAND_ALPHA) });
-    }
+    let entries = if with_legend {
+        let mut e = line_legend(chart);
+        if shaded.is_empty() {
+            // Shaded intervals all outside the x range.
+            e.retain(|x| !matches!(x.swatch, Swatch::Area(c, _) if c == SHADE_GREY));
+        }
+        e
+    } else {
+        Vec::new()
+    };
+    let (legend, (w, h)) = legend_below(&entries, chart.size, &chart.title);
 
-    let (w, h) = chart.size;
     let mut svg = String::new();
     let mut overlay = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err(&id))?;
         let band = draw_title(&root, &chart.title, &id)?;
-        let legend_w = if entries.is_empty() { 0 } else { legend_width(&entries, (w as f64 * 0.3) as i32) };
         // The y tick count depends only on the plot height, which is known before the width.
-        let est_plot_h = h as i32 - band - 2 * CHART_MARGIN - X_AREA;
+        let est_plot_h = h as i32 - band - 2 * CHART_MARGIN - X_AREA - legend.height();
         let y_ticks = if chart.y_log {
             log_ticks(y_span, tick_target(est_plot_h, 55))
         } else {
             linear_ticks(y_span, tick_target(est_plot_h, 55))
         };
         let y_label_w = y_ticks.max_label_width(TICK_SIZE).min(w as i32 / 4);
-        let layout = Layout2d::new((w, h), band, y_label_w, legend_w);
+        let layout = Layout2d::new((w, h), band, y_label_w, legend.height());
         let x_ticks = x_axis_ticks(x_span, layout.plot_w(), chart.x_log);
 
         let mut ctx = build_chart2d(
@@ -259,8 +279,14 @@ pub fn render_line_chart(chart: &LineChart) -> Result<String, FigureError> {
                 draw_data_polyline(&mut ctx, &run, &s.style, &clip, &mut overlay, &id)?;
             }
         }
+        draw_minor_log_ticks(
+            &ctx,
+            chart.x_log.then_some((x_span, &x_ticks)),
+            chart.y_log.then_some((y_span, &y_ticks)),
+            &mut overlay,
+        );
         drop(ctx);
-        finish_chart2d(&root, &layout, has_data, &entries, &id)?;
+        finish_chart2d(&root, &layout, has_data, (&entries, &legend), &id)?;
     }
     Ok(tidy_svg(&svg, &overlay))
 }

@@ -230,7 +230,7 @@ pub fn render_trajectory3d_chart(chart: &Trajectory3dChart) -> Result<String, Fi
             Ticks { values, labels }
         })
         .collect();
-    let max_tick_w = ticks.iter().map(|t| t.max_label_width(TICK_SIZE - 1.0)).max().unwrap_or(0);
+    let max_tick_w = ticks.iter().map(|t| t.max_label_width(TICK_SIZE)).max().unwrap_or(0);
     // Plot axes: X = world x, Y = world z, Z = -world y (labels still show world y).
     let neg = |s: Span| Span { lo: -s.hi, hi: -s.lo };
     let neg_ticks = |t: &Ticks| Ticks {
@@ -331,7 +331,7 @@ pub fn render_trajectory3d_chart(chart: &Trajectory3dChart) -> Result<String, Fi
         };
         const TICK_PX: i32 = 5;
         ctx.configure_axes()
-            .label_style(text_style(TICK_SIZE - 1.0, BLACK))
+            .label_style(text_style(TICK_SIZE, BLACK))
             .tick_size(TICK_PX)
             .max_light_lines(0)
             .bold_grid_style(GRID_GREY.stroke_width(1))
@@ -376,8 +376,8 @@ pub fn render_trajectory3d_chart(chart: &Trajectory3dChart) -> Result<String, Fi
             let pb = coord.translate(&b);
             let dir = label_direction(pa, pb, center);
             let mid = ((pa.0 + pb.0) / 2, (pa.1 + pb.1) / 2);
-            let label_w = plot_ticks[axis].max_label_width(TICK_SIZE - 1.0);
-            let label_h = text_height(TICK_SIZE - 1.0);
+            let label_w = plot_ticks[axis].max_label_width(TICK_SIZE);
+            let label_h = text_height(TICK_SIZE);
             let gap = 3 * TICK_PX + 8;
             let gap_v = gap + 6;
             let (pos, anchor) = match dir {

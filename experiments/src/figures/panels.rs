@@ -1,0 +1,149 @@
+//! Small multiples: line charts laid out in a grid under one title, with one legend for all
+//! panels below them.
+
+use super::line::{line_legend, render_line};
+use super::*;
+
+/// Line charts in a grid of `columns`, row-major, each drawn at `panel_size` without its own
+/// legend; the legend below the grid holds every distinct entry of the panels (the first
+/// panel's style wins for a label shared by several), shaded intervals last, then `notes`
+/// as lines of text across the width.
+///
+/// Give every panel the same axis ranges where the panels are to be compared.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PanelFigure {
+    /// Title printed above the grid.
+    pub title: String,
+    /// The panels (their titles are the panel headings).
+    pub panels: Vec<LineChart>,
+    /// Panels per row.
+    pub columns: usize,
+    /// Size of one panel in px.
+    pub panel_size: (u32, u32),
+    /// Lines of text under the legend (what was merged or clipped).
+    pub notes: Vec<String>,
+}
+
+/// Renders a [`PanelFigure`]: each panel is a complete line chart placed with a translation.
+///
+/// Errors: no panel, a panel size outside the line chart's range, a canvas over 4000 px, or
+/// any panel's own error.
+pub fn render_panel_figure(fig: &PanelFigure) -> Result<String, FigureError> {
+    let id = chart_id("panel figure", &fig.title);
+    if fig.panels.is_empty() || fig.columns == 0 {
+        return Err(FigureError::InvalidData { chart: id, reason: "no panels".into() });
+    }
+    let columns = fig.columns.min(fig.panels.len());
+    let width = fig.panel_size.0 * columns as u32;
+    let mut entries: Vec<LegendEntry> = Vec::new();
+    for p in &fig.panels {
+        for e in line_legend(p) {
+            if !entries.iter().any(|x| x.label == e.label) {
+                entries.push(e);
+            }
+        }
+    }
+    // Shaded intervals and bands after the lines.
+    entries.sort_by_key(|e| matches!(e.swatch, Swatch::Area(..)));
+    let legend = LegendGrid::new(&entries, width as i32 - 2 * CHART_MARGIN);
+    let note_w = width as i32 - 2 * CHART_MARGIN - LEGEND_PAD;
+    let notes: Vec<String> = fig.notes.iter().flat_map(|n| wrap_text(n, LEGEND_SIZE, note_w, 3)).collect();
+    let notes_h = notes.len() as i32 * text_height(LEGEND_SIZE);
+    let panels: Vec<String> = fig
+        .panels
+        .iter()
+        .map(|p| render_line(&LineChart { size: fig.panel_size, ..p.clone() }, false))
+        .collect::<Result<_, _>>()?;
+    let height_of = |svg: &str| -> u32 {
+        svg.lines()
+            .next()
+            .and_then(|l| l.split(" height=\"").nth(1))
+            .and_then(|r| r.split('"').next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(fig.panel_size.1)
+    };
+    let row_h: Vec<u32> =
+        panels.chunks(columns).map(|row| row.iter().map(|s| height_of(s)).max().unwrap_or(0)).collect();
+    let title_h = {
+        let lines = title_lines(&fig.title, width).len().max(1) as i32;
+        (lines * text_height(TITLE_SIZE) + 14) as u32
+    };
+    let height = title_h + row_h.iter().sum::<u32>() + (legend.height() + notes_h) as u32 + CHART_MARGIN as u32;
+    check_size(&id, (width, height))?;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err(&id))?;
+        draw_title(&root, &fig.title, &id)?;
+        let legend_y = (height - CHART_MARGIN as u32) as i32 - legend.height() - notes_h;
+        draw_legend_grid(&root, &entries, &legend, (CHART_MARGIN, legend_y), &id)?;
+        let line_h = text_height(LEGEND_SIZE);
+        for (k, n) in notes.iter().enumerate() {
+            root.draw_text(
+                n,
+                &anchored(text_style(LEGEND_SIZE, BLACK), HPos::Left, VPos::Center),
+                (CHART_MARGIN + LEGEND_PAD, legend_y + legend.height() + k as i32 * line_h + line_h / 2),
+            )
+            .map_err(draw_err(&id))?;
+        }
+        root.present().map_err(draw_err(&id))?;
+    }
+    let mut overlay = String::new();
+    let mut y = title_h;
+    for (r, row) in panels.chunks(columns).enumerate() {
+        for (c, panel) in row.iter().enumerate() {
+            let x = c as u32 * fig.panel_size.0;
+            overlay.push_str(&format!("<g transform=\"translate({x}, {y})\">\n"));
+            // The panel without its own <svg> element.
+            for line in panel.lines().skip(1).filter(|l| *l != "</svg>") {
+                overlay.push_str(line);
+                overlay.push('\n');
+            }
+            overlay.push_str("</g>\n");
+        }
+        y += row_h[r];
+    }
+    Ok(tidy_svg(&svg, &overlay))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn panel(title: &str, k: usize) -> LineChart {
+        let pts: Vec<(f64, Option<f64>)> =
+            (0..50).map(|i| (i as f64 * 0.4, Some(10f64.powf(-(i as f64) / 10.0)))).collect();
+        LineChart {
+            series: vec![
+                Series::new("paper-eq24", pts.clone(), SeriesStyle::palette(0)),
+                Series::new(format!("estimator {k}"), pts, SeriesStyle::palette(k).dashed()),
+            ],
+            shaded: vec![(5.0, 6.5)],
+            y_log: true,
+            ..LineChart::new(title, "time [s]", "RMSE [m]")
+        }
+    }
+
+    #[test]
+    fn panels_share_one_legend_and_pass_the_checks() {
+        let fig = PanelFigure {
+            title: "RMSE over runs".into(),
+            panels: (1..=4).map(|k| panel(&format!("panel {k}"), k)).collect(),
+            columns: 2,
+            panel_size: (320, 280),
+            notes: vec!["values under 1e-6 m drawn at it".into()],
+        };
+        let svg = render_panel_figure(&fig).unwrap();
+        check_svg(&svg).unwrap();
+        assert_eq!(svg.matches("<g transform=\"translate(").count(), 4);
+        for k in 1..=4 {
+            assert_eq!(svg.matches(&format!(">\npanel {k}\n<")).count(), 1, "panel {k} heading");
+        }
+        // One legend entry per distinct label, shared by the panels.
+        assert_eq!(svg.matches(">\npaper-eq24\n<").count(), 1);
+        assert_eq!(svg.matches(">\nimage lost\n<").count(), 1);
+        assert!(svg.contains("values under 1e-6 m drawn at it"));
+        assert!(svg.starts_with("<svg width=\"640\""), "{}", &svg[..60]);
+        assert!(render_panel_figure(&PanelFigure { panels: vec![], ..fig }).is_err());
+    }
+}
