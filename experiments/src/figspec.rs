@@ -454,3 +454,44 @@ impl FigureSpec {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comparison_figures_name_scenarios_and_estimators_of_the_axis() {
+        let exp =
+            crate::config::load(&crate::pipeline::shipped("compare.toml"), &vsloss_estimators::Registry::builtin())
+                .unwrap();
+        let group = |names: &[&str]| EstimatorGroup {
+            name: "g".into(),
+            estimators: names.iter().map(|s| s.to_string()).collect(),
+        };
+        let panels = |scenarios: &[&str], estimators: &[&str]| FigureSpec::RmsePanels {
+            file: "p.svg".into(),
+            title: None,
+            scenarios: scenarios.iter().map(|s| s.to_string()).collect(),
+            groups: vec![group(estimators)],
+            point: 0,
+        };
+        panels(&["c2", "loss1"], &["kalman", "paper-eq24"]).check(&exp.cases, &[]).unwrap();
+        let (key, reason) = panels(&["c2", "nope"], &["kalman"]).check(&exp.cases, &[]).unwrap_err();
+        assert_eq!(key, "scenarios");
+        assert!(reason.contains("no scenario named `nope`") && reason.contains("c2, c3"), "{reason}");
+        let (key, reason) = panels(&["c2"], &["kalmann"]).check(&exp.cases, &[]).unwrap_err();
+        assert_eq!(key, "groups");
+        assert!(reason.contains("`kalmann`"), "{reason}");
+        // Three columns would put text under 10 px at 450 px.
+        assert!(panels(&["c1", "c2", "c3"], &["kalman"]).check(&exp.cases, &[]).is_err());
+        assert!(panels(&[], &["kalman"]).check(&exp.cases, &[]).is_err());
+        let boxes = |scenario: &str| FigureSpec::RunRmseBox {
+            file: "b.svg".into(),
+            title: None,
+            scenario: scenario.into(),
+            estimators: vec![],
+        };
+        boxes("outl").check(&exp.cases, &[]).unwrap();
+        assert_eq!(boxes("outliers").check(&exp.cases, &[]).unwrap_err().0, "scenario");
+    }
+}
