@@ -664,8 +664,8 @@ fn log_ticks(span: Span, target: usize) -> Ticks {
     let k1 = span.hi.floor();
     let mut values = Vec::new();
     let mut labels = Vec::new();
-    if k1 - k0 >= 1.0 {
-        // At least two decades: ticks at powers of ten, thinned to about `target`.
+    if k1 - k0 >= 2.0 {
+        // At least three powers of ten: ticks at them, thinned to about `target`.
         let stride = ((k1 - k0) / target).ceil().max(1.0);
         let mut k = (k0 / stride).ceil() * stride;
         while k <= k1 && values.len() < 60 {
@@ -674,7 +674,7 @@ fn log_ticks(span: Span, target: usize) -> Ticks {
             k += stride;
         }
     } else {
-        // Less than two decades: use 1-2-5 (or all 1..9) mantissas inside the span.
+        // At most two powers of ten inside: 1-2-5 (or all 1..9) mantissas.
         for mantissas in [&[1.0, 2.0, 5.0][..], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]] {
             values.clear();
             for e in (span.lo.floor() as i64)..=(span.hi.ceil() as i64) {
@@ -1755,6 +1755,9 @@ mod tests {
     fn log_ticks_cover_decades_and_narrow_spans() {
         let t = log_ticks(Span { lo: -3.2, hi: 1.5 }, 6);
         assert_eq!(t.labels, vec!["10⁻³", "10⁻²", "0.1", "1", "10"]);
+        // Two decades get the 1-2-5 mantissas labelled too.
+        let t = log_ticks(Span { lo: 2f64.log10(), hi: 2.0 }, 6);
+        assert_eq!(t.labels, vec!["2", "5", "10", "20", "50", "100"]);
         let t = log_ticks(Span { lo: 0.3, hi: 0.7 }, 6);
         assert!(t.values.len() >= 2, "{:?}", t);
         let t = log_ticks(Span { lo: -12.0, hi: 12.0 }, 6);
