@@ -254,6 +254,38 @@ pub enum FigureSpec {
         #[serde(default)]
         point: usize,
     },
+    /// RMSE over runs against time as small multiples for a comparison (an experiment with
+    /// an estimator axis): one column per scenario, one row per estimator group, all panels
+    /// on one log axis. Loss scenarios are scored on the held depth, errors under 1e-6 m are
+    /// drawn at it, estimators identical on every sample share a line.
+    RmsePanels {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// Scenario names (the `[[case]]` names), one column each.
+        scenarios: Vec<String>,
+        /// Estimator groups, one row each.
+        groups: Vec<EstimatorGroup>,
+        /// Point index.
+        #[serde(default)]
+        point: usize,
+    },
+    /// Box plots of the per-run RMSE of each estimator of one scenario (what the
+    /// comparison's bootstrap resamples), with the pooled RMSE marked.
+    RunRmseBox {
+        /// Output file name.
+        file: String,
+        /// Title.
+        #[serde(default)]
+        title: Option<String>,
+        /// The scenario.
+        scenario: String,
+        /// The estimators, top to bottom; default every estimator that runs the scenario.
+        #[serde(default)]
+        estimators: Vec<String>,
+    },
     /// A summary metric against one grid axis, one line per value of another.
     SweepLines {
         /// Output file name.
@@ -291,6 +323,17 @@ pub enum FigureSpec {
     },
 }
 
+/// A row of an [`FigureSpec::RmsePanels`] figure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorGroup {
+    /// Row heading.
+    pub name: String,
+    /// Named estimators (of the `[[estimator]]` axis); those that skip a scenario are left
+    /// out of its panel.
+    pub estimators: Vec<String>,
+}
+
 impl FigureSpec {
     /// The output file name.
     pub fn file(&self) -> &str {
@@ -304,6 +347,8 @@ impl FigureSpec {
             | FigureSpec::DepthBand { file, .. }
             | FigureSpec::DepthVariance { file, .. }
             | FigureSpec::RmseTime { file, .. }
+            | FigureSpec::RmsePanels { file, .. }
+            | FigureSpec::RunRmseBox { file, .. }
             | FigureSpec::SweepLines { file, .. }
             | FigureSpec::Heatmap { file, .. } => file,
         }
@@ -343,6 +388,28 @@ impl FigureSpec {
                 Err((key.into(), format!("no grid axis `{a}`; axes: {}", axes.join(", "))))
             }
         };
+        let names = |pick: fn(&crate::config::AxisCoords) -> &str| -> Vec<&str> {
+            let mut v: Vec<&str> = Vec::new();
+            for n in cases.iter().filter_map(|c| c.axis.as_ref().map(pick)) {
+                if !v.contains(&n) {
+                    v.push(n);
+                }
+            }
+            v
+        };
+        let on_axis = |name: &str, key: &str, what: &str, pick: fn(&crate::config::AxisCoords) -> &str| {
+            let known = names(pick);
+            if known.contains(&name) {
+                Ok(())
+            } else {
+                Err((
+                    key.to_string(),
+                    format!("no {what} named `{name}` on the estimator axis; {what}s: {}", known.join(", ")),
+                ))
+            }
+        };
+        let scenario = |n: &str, key: &str| on_axis(n, key, "scenario", |a| a.scenario.as_str());
+        let estimator = |n: &str, key: &str| on_axis(n, key, "estimator", |a| a.estimator.as_str());
         match self {
             FigureSpec::Trajectory3d { case: c, .. }
             | FigureSpec::ImagePlane { case: c, .. }
@@ -374,6 +441,27 @@ impl FigureSpec {
                     point_ok(case(c, "cases")?, *point)?;
                 }
             }
+            FigureSpec::RmsePanels { scenarios, groups, .. } => {
+                if scenarios.is_empty() || scenarios.len() > 2 || groups.is_empty() {
+                    return Err((
+                        "scenarios".into(),
+                        "needs one or two scenarios (two panels a row keep 10 px text at 450 px) and at least one group"
+                            .into(),
+                    ));
+                }
+                for sc in scenarios {
+                    scenario(sc, "scenarios")?;
+                }
+                for e in groups.iter().flat_map(|g| &g.estimators) {
+                    estimator(e, "groups")?;
+                }
+            }
+            FigureSpec::RunRmseBox { scenario: sc, estimators, .. } => {
+                scenario(sc, "scenario")?;
+                for e in estimators {
+                    estimator(e, "estimators")?;
+                }
+            }
             FigureSpec::SweepLines { x_axis, line_axis, .. } => {
                 axis(x_axis, "x_axis")?;
                 if let Some(l) = line_axis {
@@ -386,5 +474,46 @@ impl FigureSpec {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn comparison_figures_name_scenarios_and_estimators_of_the_axis() {
+        let exp =
+            crate::config::load(&crate::pipeline::shipped("compare.toml"), &vsloss_estimators::Registry::builtin())
+                .unwrap();
+        let group = |names: &[&str]| EstimatorGroup {
+            name: "g".into(),
+            estimators: names.iter().map(|s| s.to_string()).collect(),
+        };
+        let panels = |scenarios: &[&str], estimators: &[&str]| FigureSpec::RmsePanels {
+            file: "p.svg".into(),
+            title: None,
+            scenarios: scenarios.iter().map(|s| s.to_string()).collect(),
+            groups: vec![group(estimators)],
+            point: 0,
+        };
+        panels(&["c2", "loss1"], &["kalman", "paper-eq24"]).check(&exp.cases, &[]).unwrap();
+        let (key, reason) = panels(&["c2", "nope"], &["kalman"]).check(&exp.cases, &[]).unwrap_err();
+        assert_eq!(key, "scenarios");
+        assert!(reason.contains("no scenario named `nope`") && reason.contains("c2, c3"), "{reason}");
+        let (key, reason) = panels(&["c2"], &["kalmann"]).check(&exp.cases, &[]).unwrap_err();
+        assert_eq!(key, "groups");
+        assert!(reason.contains("`kalmann`"), "{reason}");
+        // Three columns would put text under 10 px at 450 px.
+        assert!(panels(&["c1", "c2", "c3"], &["kalman"]).check(&exp.cases, &[]).is_err());
+        assert!(panels(&[], &["kalman"]).check(&exp.cases, &[]).is_err());
+        let boxes = |scenario: &str| FigureSpec::RunRmseBox {
+            file: "b.svg".into(),
+            title: None,
+            scenario: scenario.into(),
+            estimators: vec![],
+        };
+        boxes("outl").check(&exp.cases, &[]).unwrap();
+        assert_eq!(boxes("outliers").check(&exp.cases, &[]).unwrap_err().0, "scenario");
     }
 }
