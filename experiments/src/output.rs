@@ -410,7 +410,8 @@ mod tests {
         let names: Vec<String> =
             fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
         assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
-        assert!(live().is_empty());
+        // Other tests write files in parallel: only this directory's temporaries count.
+        assert!(!live().iter().any(|p| p.starts_with(&dir)), "{:?}", live());
         let _ = fs::remove_dir_all(&dir);
     }
 
