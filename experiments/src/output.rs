@@ -411,7 +411,7 @@ mod tests {
             fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
         assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
         // Other tests write files in parallel: only this directory's temporaries count.
-        assert!(!live().iter().any(|p| p.starts_with(&dir)), "{:?}", live());
+        assert!(!live().iter().any(|p| p.starts_with(&dir)));
         let _ = fs::remove_dir_all(&dir);
     }
 
