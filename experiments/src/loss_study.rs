@@ -113,6 +113,35 @@ pub fn settings() -> Vec<Setting> {
             initialisation: None,
             loss: Some(PAPER_LOSS),
         },
+        // The gate's threshold, studied: does any value let eq. 24's estimates into `L`
+        // without destabilising the goal?
+        Setting {
+            name: "eq24-gate-5pct",
+            label: "paper-eq24, 5 % gate, estimated depth in L",
+            estimator: "paper-eq24",
+            params: json!({ "n_pc": 25, "degeneracy": { "max_relative_std": 0.05 } }),
+            depth_in_l: DepthInL::Estimated,
+            initialisation: None,
+            loss: Some(PAPER_LOSS),
+        },
+        Setting {
+            name: "eq24-gate-10pct",
+            label: "paper-eq24, 10 % gate, estimated depth in L",
+            estimator: "paper-eq24",
+            params: json!({ "n_pc": 25, "degeneracy": { "max_relative_std": 0.10 } }),
+            depth_in_l: DepthInL::Estimated,
+            initialisation: None,
+            loss: Some(PAPER_LOSS),
+        },
+        Setting {
+            name: "eq24-gate-20pct",
+            label: "paper-eq24, 20 % gate, estimated depth in L",
+            estimator: "paper-eq24",
+            params: json!({ "n_pc": 25, "degeneracy": { "max_relative_std": 0.20 } }),
+            depth_in_l: DepthInL::Estimated,
+            initialisation: None,
+            loss: Some(PAPER_LOSS),
+        },
         Setting {
             name: "eq24-gated-no-loss",
             label: "paper-eq24, 2 % gate, estimated depth in L, the same task without a loss",
@@ -991,6 +1020,25 @@ pub fn findings_markdown(fractions: &[StateFractions], settings: &[Setting]) -> 
              {}. The phase costs its own 2 s before the task (table above). Verdict: {}.\n",
             init_lines.join("; "),
             verdict(suffices, helps),
+        ));
+    }
+    let thresholds = [("eq24-printed", "none"), ("eq24-gated", "2 %"), ("eq24-gate-5pct", "5 %")];
+    let thresholds = thresholds.iter().chain(&[("eq24-gate-10pct", "10 %"), ("eq24-gate-20pct", "20 %")]);
+    let gate_lines: Vec<(String, f64)> = thresholds
+        .filter_map(|(n, t)| Some((at(n, 20.0)?, at(n, 40.0)?, t)))
+        .map(|(a, b, t)| (format!("{t}: {:.0} % / {:.0} %", success(a), success(b)), success(b)))
+        .collect();
+    if gate_lines.len() > 1 {
+        let best = gate_lines.iter().map(|(_, s)| *s).fold(0.0, f64::max);
+        out.push_str(&format!(
+            "6. *A calibrated degeneracy gate makes eq. 24's estimates usable in `L`.* Criterion: supported when some \
+             threshold of the predicted relative standard deviation gives at least 95 % success at 40 s, partly \
+             supported when one gives at least 50 %. Success at 20 s / 40 s by threshold: {}. A looser gate admits \
+             more noisy estimates and destabilises the goal sooner; the strictest admits almost none (Fig. 5). The \
+             fix is the predictor/corrector pair fused by variances (`paper-pc`, finding 4), not a threshold. \
+             Verdict: {}.\n",
+            gate_lines.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join("; "),
+            verdict(best >= 95.0, best >= 50.0),
         ));
     }
     out

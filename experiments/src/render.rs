@@ -516,7 +516,7 @@ fn depth_panel(rec: &RunRecorder, c: &Case, point: usize, counts: Counts, y_rang
     LineChart {
         title: if counts == Counts::InTitle { format!("point {point}: {tally}") } else { String::new() },
         x_label: "time [s]".into(),
-        y_label: format!("depth z of point {point} [m]"),
+        y_label: "depth z [m]".into(),
         series,
         shaded: windows,
         y_range,

@@ -10,40 +10,22 @@
 //!   early loss.
 
 use super::{RunRow, RunTrace, Setting, SettingRuns, HORIZONS, SUCCESS_PX};
-use crate::figures::{render_line_chart, FigureError, LineChart, Marker, Series, SeriesStyle};
+use crate::figures::{render_panel_figure, FigureError, LineChart, Marker, PanelFigure, Series, SeriesStyle};
 
-/// Size of one panel, px.
-const PANEL: (u32, u32) = (720, 430);
-/// Height of the heading above the panels, px.
-const HEADING_PX: u32 = 36;
+/// Size of one panel, px: two to a row keep the text at 10 px or more when a figure is
+/// shown 450 px wide.
+const PANEL: (u32, u32) = (320, 260);
 
-/// Lays `panels` (SVG documents of [`PANEL`] size, as the charts render them) out in a
-/// grid of `cols` columns under a one-line heading. The panels are translated groups of
-/// one document, so the result has no nested `<svg>`.
-fn compose(heading: &str, panels: &[String], cols: usize) -> String {
-    let cols = cols.max(1);
-    let rows = panels.len().div_ceil(cols);
-    let (w, h) = (PANEL.0 * cols as u32, HEADING_PX + PANEL.1 * rows as u32);
-    let mut out = format!(
-        "<svg width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\">\n\
-         <rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#FFFFFF\" stroke=\"none\"/>\n\
-         <text x=\"{}\" y=\"{}\" dy=\"0.5ex\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"19\" fill=\"#000000\">{}</text>\n",
-        w / 2,
-        HEADING_PX / 2,
-        escape(heading)
-    );
-    for (i, panel) in panels.iter().enumerate() {
-        let body = panel.split_once('>').map_or("", |(_, rest)| rest);
-        let body = body.trim_end().strip_suffix("</svg>").unwrap_or(body);
-        let (x, y) = ((i % cols) as u32 * PANEL.0, HEADING_PX + (i / cols) as u32 * PANEL.1);
-        out.push_str(&format!("<g transform=\"translate({x}, {y})\">{body}</g>\n"));
-    }
-    out.push_str("</svg>\n");
-    out
-}
-
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+/// `panels` in a grid of `cols` columns under `heading`, with one legend for all of them
+/// ([`render_panel_figure`]).
+fn compose(heading: &str, panels: Vec<LineChart>, cols: usize) -> Result<String, FigureError> {
+    render_panel_figure(&PanelFigure {
+        title: heading.to_string(),
+        panels,
+        columns: cols.max(1),
+        panel_size: PANEL,
+        notes: Vec::new(),
+    })
 }
 
 fn panel(title: &str, x_label: &str, y_label: &str) -> LineChart {
@@ -70,7 +52,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
     let span = (t.first().copied().unwrap_or(0.0), t.last().copied().unwrap_or(1.0));
     let loss: Vec<(f64, f64)> = trace.loss.into_iter().collect();
 
-    let mut error = panel("(a) true feature error", "task time [s]", "|s_true − s*| [px]");
+    let mut error = panel("(a) true feature error |s_true − s*|", "task time [s]", "error [px]");
     error.y_log = true;
     error.shaded = loss.clone();
     error.series = vec![
@@ -78,7 +60,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
         horizontal("1 px", SUCCESS_PX, span, grey(true)),
     ];
 
-    let mut eigen = panel("(b) smallest real part of eig(L_hat^+ L)", "task time [s]", "smallest real part");
+    let mut eigen = panel("(b) min real part, eig(L_hat^+ L)", "task time [s]", "real part");
     eigen.shaded = loss.clone();
     let at = |v: &[(f64, Option<f64>)]| v.to_vec();
     eigen.series = vec![
@@ -98,12 +80,12 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
     let values = trace.goal_eigen_real_min.iter().chain(&trace.eigen_real_min).filter_map(|(_, e)| *e);
     eigen.y_range = Some(clamped_range(values, (-3.0, 1.5)));
 
-    let mut screw = panel("(c) screw norm", "task time [s]", "|(V, Ω)|");
+    let mut screw = panel("(c) screw norm |(V, Ω)|", "task time [s]", "norm");
     screw.y_log = true;
     screw.shaded = loss.clone();
     screw.series = vec![Series::from_xy("", t, &trace.screw_norm, SeriesStyle::palette(2))];
 
-    let mut depth = panel("(d) depth error of L", "task time [s]", "z_L / z_true − 1 [%]");
+    let mut depth = panel("(d) depth error of L, z_L / z − 1", "task time [s]", "error [%]");
     depth.shaded = loss;
     let points = trace.depth_error.first().map_or(0, Vec::len);
     depth.series = (0..points)
@@ -116,8 +98,7 @@ pub fn diagnostics_figure(trace: &RunTrace, heading: &str) -> Result<String, Fig
     let values = trace.depth_error.iter().flatten().map(|d| 100.0 * d);
     depth.y_range = Some(clamped_range(values, (-100.0, 100.0)));
 
-    let panels = [error, eigen, screw, depth].iter().map(render_line_chart).collect::<Result<Vec<_>, _>>()?;
-    Ok(compose(heading, &panels, 2))
+    compose(heading, vec![error, eigen, screw, depth], 2)
 }
 
 /// The finite data's range with a 5 % margin, cut to `limits` (a diverging run's values
@@ -141,7 +122,7 @@ fn cdf(values: &[f64]) -> Vec<(f64, Option<f64>)> {
 const CDF_X: (f64, f64) = (0.1, 1000.0);
 
 fn cdf_panel(title: &str, x_label: &str) -> LineChart {
-    let mut chart = panel(title, x_label, "fraction of runs ≤ x");
+    let mut chart = panel(title, x_label, "fraction ≤ x");
     chart.x_log = true;
     chart.x_range = Some(CDF_X);
     chart.y_range = Some((0.0, 1.0));
@@ -158,7 +139,7 @@ pub fn cdf_figure(settings: &[(&str, &Setting, &SettingRuns)], runs: u64) -> Res
         .map(|(h, &horizon)| {
             let mut chart = cdf_panel(
                 &format!("({}) after {horizon} s of task", ['a', 'b'][h]),
-                "final true error, worst point [px]",
+                "final error, worst point [px]",
             );
             chart.series = settings
                 .iter()
@@ -172,14 +153,14 @@ pub fn cdf_figure(settings: &[(&str, &Setting, &SettingRuns)], runs: u64) -> Res
                 .collect();
             let black = SeriesStyle::rgb(0, 0, 0).dotted().with_width(1);
             chart.series.push(Series::new("1 px", vec![(SUCCESS_PX, Some(0.0)), (SUCCESS_PX, Some(1.0))], black));
-            render_line_chart(&chart)
+            chart
         })
-        .collect::<Result<Vec<_>, _>>()?;
-    Ok(compose(
+        .collect();
+    compose(
         &format!("Final true feature error, one loss [5, 6.5) s unless marked, 2 px, 5 % odometry, {runs} runs each"),
-        &panels,
+        panels,
         2,
-    ))
+    )
 }
 
 /// The settings of the initialisation comparison with their runs and the trace of their
@@ -230,8 +211,8 @@ pub fn initialisation_figure(init: &InitialisationRuns<'_>, phase_s: f64) -> Res
             init.cases.iter().filter(|(s, _, _)| (s.loss == Some(super::PAPER_LOSS)) == paper).collect();
         let Some(loss) = cases.first().and_then(|(s, _, _)| s.loss) else { continue };
         let mut chart = panel(
-            &format!("{name} [{}, {}) s, run 0: point 0", loss.0, loss.1),
-            "task time [s] (the phase at t < 0)",
+            &format!("{name} [{}, {}) s, run 0, point 0 (phase: t < 0)", loss.0, loss.1),
+            "task time [s]",
             "depth z [m]",
         );
         chart.shaded = vec![loss];
@@ -249,7 +230,7 @@ pub fn initialisation_figure(init: &InitialisationRuns<'_>, phase_s: f64) -> Res
         panels.push(chart);
     }
 
-    let mut within = panel("(c) runs within 1 px", "time since the run's start [s]", "fraction of runs");
+    let mut within = panel("(c) runs within 1 px, from the run's start", "run time [s]", "fraction");
     within.y_range = Some((0.0, 1.0));
     for (s, r, _) in &init.cases {
         let n = r.worst_error_px.len().max(1) as f64;
@@ -266,7 +247,7 @@ pub fn initialisation_figure(init: &InitialisationRuns<'_>, phase_s: f64) -> Res
         within.series.push(Series::new(short_label(s), points, init_style(s)));
     }
 
-    let mut onset = cdf_panel("(d) depth error at the loss onset", "largest |z_held / z_true − 1| [%]");
+    let mut onset = cdf_panel("(d) worst |z_held / z − 1| at loss onset", "error [%]");
     onset.x_range = Some((0.1, 100.0));
     for (s, r, _) in &init.cases {
         let errors: Vec<f64> = r
@@ -279,14 +260,13 @@ pub fn initialisation_figure(init: &InitialisationRuns<'_>, phase_s: f64) -> Res
     }
     panels.push(within);
     panels.push(onset);
-    let rendered = panels.iter().map(render_line_chart).collect::<Result<Vec<_>, _>>()?;
-    Ok(compose(
+    compose(
         &format!(
             "Initialisation phase ({phase_s} s of lateral translation) before the task, paper-eq24 with the 2 % gate"
         ),
-        &rendered,
+        panels,
         2,
-    ))
+    )
 }
 
 #[cfg(test)]
@@ -311,17 +291,15 @@ mod tests {
 
     #[test]
     fn composed_panels_are_one_clean_document() {
-        let chart = panel("p", "x [s]", "y");
-        let one = render_line_chart(&LineChart {
+        let one = LineChart {
             series: vec![Series::from_xy("a", &[0.0, 1.0], &[1.0, 2.0], SeriesStyle::palette(0))],
-            ..chart
-        })
-        .unwrap();
-        let svg = compose("a & b < c", &[one.clone(), one.clone(), one], 2);
+            ..panel("p", "x [s]", "y")
+        };
+        let svg = compose("a & b < c", vec![one.clone(), one.clone(), one], 2).unwrap();
         check_svg(&svg).unwrap();
         assert_eq!(svg.matches("<svg").count(), 1);
         assert_eq!(svg.matches("<g transform").count(), 3);
-        assert!(svg.contains(&format!("height=\"{}\"", HEADING_PX + 2 * PANEL.1)));
+        assert!(svg.starts_with(&format!("<svg width=\"{}\"", 2 * PANEL.0)));
         assert!(svg.contains("a &amp; b &lt; c"));
     }
 }
