@@ -1,7 +1,9 @@
 //! One 401-sample closed-loop run with paper-eq24 (n_pc = 25, one thread), and the
 //! paper's 100-run case #2 (2 px, 5 % odometry, n_pc = 25, true depth in L) through the
-//! Monte-Carlo engine on 2 threads. Run with
-//! `cargo bench -p vsloss-experiments --bench closed_loop`.
+//! Monte-Carlo engine on 2 threads. Monte-Carlo throughput (`throughput.toml`, the same
+//! case): 200 runs as a bare `simulate` loop on one thread against the engine with every
+//! statistic it keeps (blocks, the fold, the finalised report) on one and two threads.
+//! Run with `cargo bench -p vsloss-experiments --bench closed_loop`.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -11,7 +13,9 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use vsloss_core::simulate;
 use vsloss_estimators::Registry;
 use vsloss_experiments::config::{self, Experiment};
-use vsloss_experiments::engine::{run_units, units, RunOptions};
+use vsloss_experiments::engine::{run_units, units, Aggregator, CaseAccumulator, CaseSink, RunOptions};
+use vsloss_experiments::error::ExperimentError;
+use vsloss_experiments::results::finalise;
 
 fn paper() -> Experiment {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("paper.toml");
@@ -55,5 +59,51 @@ fn closed_loop(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, closed_loop);
+/// Finalises each case, as `run` does before writing.
+struct Finalise(usize);
+
+impl CaseSink for Finalise {
+    fn case_done(&mut self, exp: &Experiment, acc: CaseAccumulator) -> Result<(), ExperimentError> {
+        self.0 += black_box(finalise(exp, &acc)).series.len();
+        Ok(())
+    }
+}
+
+fn throughput(c: &mut Criterion) {
+    const RUNS: usize = 200;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("throughput.toml");
+    let mut exp = config::load(&path, &Registry::builtin()).expect("throughput.toml loads");
+    exp.cases[0].runs = RUNS;
+    let case = &exp.cases[0];
+    let ctx = case.spec.estimator_context().unwrap();
+    let mut g = c.benchmark_group("mc_throughput_200_runs");
+    g.sample_size(10).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(4));
+    g.bench_function("bare_simulate_1_thread", |b| {
+        b.iter(|| {
+            for run in 0..RUNS as u64 {
+                let spec = case.spec.with_run(run);
+                let mut est = case.estimator.checked.build(&ctx).unwrap();
+                black_box(simulate(&spec, est.as_mut(), &mut []).unwrap());
+            }
+        })
+    });
+    let all = units(&exp);
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        g.bench_function(format!("engine_all_statistics_{threads}_threads"), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    let mut sink = Finalise(0);
+                    let mut agg = Aggregator::new(&exp);
+                    run_units(&exp, &all, false, RunOptions { quiet: true }, &mut |blk| agg.push(blk, &mut sink))
+                        .unwrap();
+                    assert_eq!(sink.0, 401 * 4);
+                })
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, closed_loop, throughput);
 criterion_main!(benches);

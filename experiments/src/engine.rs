@@ -25,7 +25,7 @@ use crate::error::ExperimentError;
 use crate::figspec::FigureSpec;
 use crate::output::AtomicFile;
 use crate::scheduler;
-use crate::stats::{Moments, SampleStats};
+use crate::stats::{exact_quantiles, Moments, QuantileSketch, SampleStats};
 
 /// Runs per block.
 pub const BLOCK_RUNS: u64 = 10;
@@ -101,13 +101,14 @@ pub struct RunScore {
 impl RunScore {
     fn from_errors(errors: &mut [f64]) -> Self {
         let sum_sq_m2 = errors.iter().map(|e| e * e).sum();
-        errors.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
         let n = errors.len();
         let median_abs_m = (n > 0).then(|| {
+            let (below, mid, _) = errors.select_nth_unstable_by(n / 2, |a, b| a.abs().total_cmp(&b.abs()));
+            let mid = mid.abs();
             if n % 2 == 1 {
-                errors[n / 2].abs()
+                mid
             } else {
-                0.5 * (errors[n / 2 - 1].abs() + errors[n / 2].abs())
+                0.5 * (below.iter().map(|e| e.abs()).fold(f64::NEG_INFINITY, f64::max) + mid)
             }
         });
         RunScore { n: n as u64, sum_sq_m2, median_abs_m }
@@ -213,6 +214,7 @@ struct BlockObserver<'a> {
     n_points: usize,
     window: (f64, f64),
     summary_point: Option<usize>,
+    runs_in_block: usize,
     converged_since: Vec<Option<f64>>,
     any_valid: Vec<bool>,
     last_held_error: Vec<Option<f64>>,
@@ -243,6 +245,12 @@ impl Observer for BlockObserver<'_> {
             match p.estimate {
                 DepthEstimate::Valid { depth, variance } => {
                     let e = depth - p.true_depth;
+                    if s.estimate_hist.values.capacity() == 0 {
+                        // A block holds at most `runs_in_block` values per point-sample: one
+                        // allocation each instead of a growing vector.
+                        s.estimate_hist.values.reserve_exact(self.runs_in_block);
+                        s.error_hist.values.reserve_exact(self.runs_in_block);
+                    }
                     s.valid += 1;
                     s.estimate.push(depth);
                     s.error.push(e);
@@ -305,6 +313,7 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
     let mut runs = Vec::with_capacity(run_range.clone().count());
     let recorded = record && record_cases(exp).contains(&unit.case);
     let mut record_zero = RunZero::default();
+    let runs_in_block = run_range.end.saturating_sub(run_range.start) as usize;
     for run in run_range {
         let (spec, mut est) = prepare_run(case, run)?;
         let mut timed = TimedEstimator { inner: est.as_mut(), nanos: Vec::with_capacity(n_samples) };
@@ -314,6 +323,7 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
             n_points,
             window,
             summary_point: exp.summary_point,
+            runs_in_block,
             converged_since: vec![None; n_points],
             any_valid: vec![false; n_points],
             last_held_error: vec![None; n_points],
@@ -380,6 +390,8 @@ pub fn run_block(exp: &Experiment, unit: Unit, record: bool) -> Result<BlockResu
 pub struct CaseAccumulator {
     /// Case index.
     pub case: usize,
+    /// Whether every quantile value is kept ([`exact_quantiles`]); else they are binned.
+    pub exact_quantiles: bool,
     /// Blocks folded so far.
     pub blocks: usize,
     /// Per sample and point.
@@ -412,8 +424,9 @@ impl<'a> Aggregator<'a> {
     pub fn push(&mut self, block: BlockResult, sink: &mut dyn CaseSink) -> Result<(), ExperimentError> {
         let acc = match self.current.take() {
             Some(mut acc) if acc.case == block.case => {
+                let exact = acc.exact_quantiles;
                 for (a, b) in acc.samples.iter_mut().zip(&block.samples) {
-                    a.merge(b);
+                    a.merge(b, exact);
                 }
                 acc.window_error.merge(&block.window_error);
                 acc.runs.extend(block.runs);
@@ -427,10 +440,24 @@ impl<'a> Aggregator<'a> {
                         block.case
                     )));
                 }
+                let case = &self.exp.cases[block.case];
+                let scenario = &case.spec.scenario;
+                let exact = exact_quantiles(case.runs as u64, scenario.n_samples(), scenario.landmark.len());
+                let mut samples = block.samples;
+                if exact {
+                    // Each point-sample holds at most one value per run: reserved once, not
+                    // grown block by block.
+                    let more = case.runs.saturating_sub(block.runs.len());
+                    for s in &mut samples {
+                        s.estimate_hist.reserve(more);
+                        s.error_hist.reserve(more);
+                    }
+                }
                 CaseAccumulator {
                     case: block.case,
+                    exact_quantiles: exact,
                     blocks: 1,
-                    samples: block.samples,
+                    samples,
                     window_error: block.window_error,
                     runs: block.runs,
                 }
@@ -535,7 +562,7 @@ pub fn run_experiment(
 }
 
 /// Version of the shard file format; shards of another version are refused.
-pub const SHARD_FORMAT: u32 = 2;
+pub const SHARD_FORMAT: u32 = 3;
 
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -631,8 +658,13 @@ fn check_block(exp: &Experiment, unit: Unit, b: &BlockResult) -> Result<(), Stri
     let runs = expected.len() as u64;
     let moments_ok = |m: &Moments, most: u64| m.n <= most && m.mean.is_finite() && m.m2.is_finite() && m.m2 >= 0.0;
     for (idx, s) in b.samples.iter().enumerate() {
-        let hist_ok = |h: &crate::stats::Histogram| {
-            h.counts.iter().try_fold(0u64, |acc, &(_, c)| acc.checked_add(c)).is_some_and(|n| n <= s.valid)
+        let hist_ok = |h: &QuantileSketch| {
+            h.counts
+                .iter()
+                .try_fold(h.values.len() as u64, |acc, &(_, c)| acc.checked_add(c))
+                .is_some_and(|n| n <= s.valid)
+                && h.counts.windows(2).all(|w| w[0].0 < w[1].0)
+                && h.values.iter().all(|v| v.is_finite())
         };
         let ok = s.runs <= runs
             && s.valid <= s.runs

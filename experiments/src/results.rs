@@ -4,6 +4,7 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::config::Experiment;
@@ -11,6 +12,7 @@ use crate::engine::{CaseAccumulator, CaseSink};
 use crate::error::ExperimentError;
 use crate::figspec::Metric;
 use crate::output::AtomicFile;
+use crate::stats::QuantileMethod;
 
 /// Statistics over runs of one point at one sample, finalised.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,6 +43,8 @@ pub struct SeriesRow {
     pub held_error_rms: Option<f64>,
     /// RMS reconstruction error of predicted features, px.
     pub reconstruction_rms_px: Option<f64>,
+    /// How the medians and quartiles were computed.
+    pub quantiles: QuantileMethod,
 }
 
 /// Per-case summary over runs.
@@ -134,15 +138,23 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
     let mut series = Vec::with_capacity(acc.samples.len());
     let mut recon = crate::stats::Moments::default();
     let mut nees = crate::stats::Moments::default();
-    for (idx, s) in acc.samples.iter().enumerate() {
+    // The quartiles are the costly part (a selection per point-sample); each depends on its
+    // own values only, so they are computed in parallel.
+    let quartiles: Vec<_> = acc
+        .samples
+        .par_iter()
+        .map(|s| (s.runs > 0).then(|| (s.estimate_hist.quartiles(), s.error_hist.quartiles())))
+        .collect();
+    for ((idx, s), q) in acc.samples.iter().enumerate().zip(quartiles) {
         recon.merge(&s.reconstruction_px);
         nees.merge(&s.nees);
-        if s.runs == 0 {
-            continue;
-        }
-        let quart = |h: &crate::stats::Histogram| [h.quantile(0.5), h.quantile(0.25), h.quantile(0.75)];
-        let qe = quart(&s.estimate_hist);
-        let qr = quart(&s.error_hist);
+        let Some((qe, qr)) = q else { continue };
+        let quantiles =
+            if s.estimate_hist.method() == QuantileMethod::Exact && s.error_hist.method() == QuantileMethod::Exact {
+                QuantileMethod::Exact
+            } else {
+                QuantileMethod::Histogram
+            };
         series.push(SeriesRow {
             sample: idx / n,
             time: (idx / n) as f64 * te,
@@ -157,6 +169,7 @@ pub fn finalise(exp: &Experiment, acc: &CaseAccumulator) -> CaseReport {
             nees: s.nees.mean(),
             held_error_rms: s.held_error.rms(),
             reconstruction_rms_px: s.reconstruction_px.rms(),
+            quantiles,
         });
     }
     let runs = &acc.runs;
@@ -211,9 +224,6 @@ fn num(v: Option<f64>) -> String {
 pub fn sample_time(k: usize, sampling_period: f64) -> String {
     format!("{:.9}", k as f64 * sampling_period)
 }
-
-/// How the per-sample quantiles are computed, as written in the series CSV.
-pub const QUANTILE_METHOD: &str = "histogram_rel_0.2pct";
 
 /// One row of the per-sample statistics CSV.
 #[derive(Debug, Serialize)]
@@ -279,7 +289,7 @@ pub fn write_series<W: Write>(out: &mut W, report: &CaseReport, sampling_period:
             nees_mean: num(r.nees),
             held_error_rms_m: num(r.held_error_rms),
             reconstruction_rms_px: num(r.reconstruction_rms_px),
-            quantiles: QUANTILE_METHOD,
+            quantiles: r.quantiles.name(),
         })
         .map_err(csv_err)?;
     }

@@ -3,8 +3,9 @@
 //! Runs are grouped in fixed blocks; each block accumulates its runs in run order from an
 //! empty state, and blocks are merged in block order. The arithmetic is therefore the same
 //! whether the blocks ran on one thread, two, or on different machines (shards), so the
-//! outputs are byte-identical. Quantiles come from sparse histograms with integer counts,
-//! which merge exactly in any order.
+//! outputs are byte-identical. Quantiles are exact (every value kept, in block order) when a
+//! case's values fit [`EXACT_QUANTILE_BUDGET`], else they come from sparse histograms with
+//! integer counts, which merge exactly in any order.
 
 use serde::{Deserialize, Serialize};
 
@@ -113,11 +114,52 @@ impl Histogram {
         }
     }
 
-    /// Adds another histogram's counts.
+    /// Adds another histogram's counts, in one linear pass over both sorted bin lists.
     pub fn merge(&mut self, other: &Histogram) {
-        for &(b, c) in &other.counts {
-            self.add(b, c);
+        if other.counts.is_empty() {
+            return;
         }
+        if self.counts.is_empty() {
+            self.counts.clone_from(&other.counts);
+            return;
+        }
+        let (a, b) = (&self.counts, &other.counts);
+        let mut out = Vec::with_capacity(a.len() + b.len());
+        let (mut i, mut j) = (0, 0);
+        while i < a.len() && j < b.len() {
+            match a[i].0.cmp(&b[j].0) {
+                std::cmp::Ordering::Less => {
+                    out.push(a[i]);
+                    i += 1;
+                }
+                std::cmp::Ordering::Greater => {
+                    out.push(b[j]);
+                    j += 1;
+                }
+                std::cmp::Ordering::Equal => {
+                    out.push((a[i].0, a[i].1.saturating_add(b[j].1)));
+                    i += 1;
+                    j += 1;
+                }
+            }
+        }
+        out.extend_from_slice(&a[i..]);
+        out.extend_from_slice(&b[j..]);
+        self.counts = out;
+    }
+
+    /// Adds finite values, binned (sorted once, then one linear merge).
+    fn extend(&mut self, values: &[f64]) {
+        let mut bins: Vec<i64> = values.iter().filter(|x| x.is_finite()).map(|x| Self::bin(*x)).collect();
+        bins.sort_unstable();
+        let mut counts: Vec<(i64, u64)> = Vec::new();
+        for b in bins {
+            match counts.last_mut() {
+                Some(last) if last.0 == b => last.1 += 1,
+                _ => counts.push((b, 1)),
+            }
+        }
+        self.merge(&Histogram { counts });
     }
 
     /// Number of values.
@@ -148,8 +190,136 @@ impl Histogram {
     }
 }
 
+/// Most values (estimates and errors over every run, sample and point) a case may hold for
+/// exact quantiles: 8e7 bytes. A larger case uses histograms.
+pub const EXACT_QUANTILE_BUDGET: u64 = 10_000_000;
+
+/// Whether a case of `runs` runs, `n_samples` samples and `n_points` points keeps exact
+/// quantiles: its two quantile series (estimates, errors) hold at most
+/// [`EXACT_QUANTILE_BUDGET`] values.
+pub fn exact_quantiles(runs: u64, n_samples: usize, n_points: usize) -> bool {
+    runs.saturating_mul(n_samples as u64).saturating_mul(n_points as u64).saturating_mul(2) <= EXACT_QUANTILE_BUDGET
+}
+
+/// How a quantile was computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QuantileMethod {
+    /// From every value: the nearest-rank quantile itself.
+    Exact,
+    /// The centre of a [`Histogram`] bin: within 0.1 % (half a bin) of the exact one.
+    Histogram,
+}
+
+impl QuantileMethod {
+    /// Its name in the series CSV.
+    pub fn name(self) -> &'static str {
+        match self {
+            QuantileMethod::Exact => "exact",
+            QuantileMethod::Histogram => "histogram_rel_0.2pct",
+        }
+    }
+}
+
+/// The values of one quantity for quantiles: a block pushes every finite value; a case
+/// accumulator keeps them all (exact quantiles) or, beyond the budget, bins them into
+/// `counts`. Either way the result depends only on the values, in block order, so it is
+/// the same for any thread count or shard split.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct QuantileSketch {
+    /// Values not binned, in push order.
+    pub values: Vec<f64>,
+    /// Binned counts, `(bin, count)` sorted by bin (a [`Histogram`]'s).
+    pub counts: Vec<(i64, u64)>,
+}
+
+/// Values a histogram-mode sketch buffers before binning them.
+const SKETCH_BUFFER: usize = 4096;
+
+impl QuantileSketch {
+    /// Adds a finite value (others are ignored; callers count them separately).
+    #[inline]
+    pub fn push(&mut self, x: f64) {
+        if x.is_finite() {
+            self.values.push(x);
+        }
+    }
+
+    /// Number of values.
+    pub fn len(&self) -> u64 {
+        self.values.len() as u64 + self.counts.iter().map(|e| e.1).sum::<u64>()
+    }
+
+    /// Whether it holds no value.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty() && self.counts.is_empty()
+    }
+
+    /// Reserves room for `additional` more values.
+    pub fn reserve(&mut self, additional: usize) {
+        self.values.reserve_exact(additional);
+    }
+
+    /// Merges another sketch (this one first): its values are appended when `exact`,
+    /// else binned.
+    pub fn merge(&mut self, other: &QuantileSketch, exact: bool) {
+        self.values.extend_from_slice(&other.values);
+        if !other.counts.is_empty() {
+            self.bin_all_with(&other.counts);
+        }
+        if !exact && self.values.len() >= SKETCH_BUFFER.max(self.counts.len()) {
+            self.bin_all_with(&[]);
+        }
+    }
+
+    fn bin_all_with(&mut self, more: &[(i64, u64)]) {
+        let mut h = Histogram { counts: std::mem::take(&mut self.counts) };
+        h.merge(&Histogram { counts: more.to_vec() });
+        h.extend(&self.values);
+        self.values.clear();
+        self.counts = h.counts;
+    }
+
+    /// The method [`QuantileSketch::quartiles`] uses.
+    pub fn method(&self) -> QuantileMethod {
+        if self.counts.is_empty() {
+            QuantileMethod::Exact
+        } else {
+            QuantileMethod::Histogram
+        }
+    }
+
+    /// Median, first and third quartiles, nearest rank `ceil(q n)`: exact while no value
+    /// is binned, else the centres of their histogram bins.
+    pub fn quartiles(&self) -> [Option<f64>; 3] {
+        const QS: [f64; 3] = [0.5, 0.25, 0.75];
+        if self.counts.is_empty() {
+            let n = self.values.len();
+            if n == 0 {
+                return [None; 3];
+            }
+            let [m, lo, hi] = QS.map(|q| ((q * n as f64).ceil() as usize).clamp(1, n) - 1);
+            // Integer keys ordered as `f64::total_cmp` (cheaper to compare); one selection for
+            // the median, the quartiles selected in its two halves.
+            let key = |x: f64| {
+                let b = x.to_bits() as i64;
+                b ^ (((b >> 63) as u64) >> 1) as i64
+            };
+            let value = |k: i64| f64::from_bits((k ^ (((k >> 63) as u64) >> 1) as i64) as u64);
+            let mut v: Vec<i64> = self.values.iter().map(|&x| key(x)).collect();
+            let (left, &mut median, right) = v.select_nth_unstable(m);
+            let q1 = if lo < m { *left.select_nth_unstable(lo).1 } else { median };
+            let q3 = if hi > m { *right.select_nth_unstable(hi - m - 1).1 } else { median };
+            [median, q1, q3].map(|k| Some(value(k)))
+        } else {
+            let mut h = Histogram { counts: self.counts.clone() };
+            h.extend(&self.values);
+            QS.map(|q| h.quantile(q))
+        }
+    }
+}
+
 /// Statistics over runs of one point at one sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SampleStats {
     /// Runs that reached this sample.
     pub runs: u64,
@@ -163,10 +333,10 @@ pub struct SampleStats {
     pub estimate: Moments,
     /// Errors of valid estimates, `z_hat - z`.
     pub error: Moments,
-    /// Estimate histogram (quantiles).
-    pub estimate_hist: Histogram,
-    /// Error histogram.
-    pub error_hist: Histogram,
+    /// Valid estimates, for quantiles.
+    pub estimate_hist: QuantileSketch,
+    /// Errors of valid estimates, for quantiles.
+    pub error_hist: QuantileSketch,
     /// Normalised estimation error squared, where a variance is given.
     pub nees: Moments,
     /// Depth held by Algorithm 1 (estimate or prediction), error.
@@ -175,35 +345,18 @@ pub struct SampleStats {
     pub reconstruction_px: Moments,
 }
 
-impl Default for SampleStats {
-    fn default() -> Self {
-        SampleStats {
-            runs: 0,
-            valid: 0,
-            invalid: 0,
-            true_depth: Moments::default(),
-            estimate: Moments::default(),
-            error: Moments::default(),
-            estimate_hist: Histogram::new(),
-            error_hist: Histogram::new(),
-            nees: Moments::default(),
-            held_error: Moments::default(),
-            reconstruction_px: Moments::default(),
-        }
-    }
-}
-
 impl SampleStats {
-    /// Merges another block's statistics.
-    pub fn merge(&mut self, o: &SampleStats) {
+    /// Merges another block's statistics; `exact` keeps every quantile value (see
+    /// [`exact_quantiles`]).
+    pub fn merge(&mut self, o: &SampleStats, exact: bool) {
         self.runs += o.runs;
         self.valid += o.valid;
         self.invalid += o.invalid;
         self.true_depth.merge(&o.true_depth);
         self.estimate.merge(&o.estimate);
         self.error.merge(&o.error);
-        self.estimate_hist.merge(&o.estimate_hist);
-        self.error_hist.merge(&o.error_hist);
+        self.estimate_hist.merge(&o.estimate_hist, exact);
+        self.error_hist.merge(&o.error_hist, exact);
         self.nees.merge(&o.nees);
         self.held_error.merge(&o.held_error);
         self.reconstruction_px.merge(&o.reconstruction_px);
@@ -374,6 +527,44 @@ mod tests {
         ba.merge(&a);
         assert_eq!(ab, h);
         assert_eq!(ba, h);
+    }
+
+    #[test]
+    fn quantile_sketches_are_exact_within_the_budget_and_binned_beyond() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let xs: Vec<f64> = (0..5001).map(|_| 3.25 + (rng.random::<f64>() - 0.5) * 1e-2).collect();
+        let blocks: Vec<QuantileSketch> = xs
+            .chunks(10)
+            .map(|c| {
+                let mut b = QuantileSketch::default();
+                c.iter().for_each(|x| b.push(*x));
+                b
+            })
+            .collect();
+        let fold = |exact: bool| {
+            let mut acc = blocks[0].clone();
+            blocks[1..].iter().for_each(|b| acc.merge(b, exact));
+            acc
+        };
+        let mut sorted = xs.clone();
+        sorted.sort_by(f64::total_cmp);
+        let rank = |q: f64| sorted[((q * sorted.len() as f64).ceil() as usize).max(1) - 1];
+        let exact = fold(true);
+        assert_eq!((exact.method(), exact.len()), (QuantileMethod::Exact, 5001));
+        assert_eq!(exact.quartiles(), [Some(rank(0.5)), Some(rank(0.25)), Some(rank(0.75))]);
+        // Beyond the budget the values are binned as they arrive: within half a bin.
+        let binned = fold(false);
+        assert_eq!((binned.method(), binned.len()), (QuantileMethod::Histogram, 5001));
+        assert!(binned.values.len() < SKETCH_BUFFER);
+        for (got, q) in binned.quartiles().into_iter().zip([0.5, 0.25, 0.75]) {
+            let (got, want) = (got.unwrap(), rank(q));
+            assert!(got != want && (got - want).abs() <= want / 1024.0, "q={q}: {got} vs {want}");
+        }
+        // One value (a noise-free case): every quartile is the value itself.
+        let mut one = QuantileSketch::default();
+        one.push(3.2507);
+        assert_eq!(one.quartiles(), [Some(3.2507); 3]);
+        assert!(exact_quantiles(1000, 401, 4) && !exact_quantiles(10_000, 401, 4));
     }
 
     #[test]
