@@ -84,6 +84,30 @@ impl AlignedFrames<'_> {
     pub fn is_empty(&self) -> bool {
         self.x.is_empty()
     }
+
+    /// The same frames with every slice cut to [`AlignedFrames::len`] here, so that a loop
+    /// over `0..len` that this is inlined into has no bounds checks and vectorises.
+    #[inline(always)]
+    pub fn cut(&self) -> Self {
+        let n = self.len();
+        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = self.rotation;
+        AlignedFrames {
+            rotation: [
+                &h00[..n],
+                &h01[..n],
+                &h02[..n],
+                &h10[..n],
+                &h11[..n],
+                &h12[..n],
+                &h20[..n],
+                &h21[..n],
+                &h22[..n],
+            ],
+            t: [&self.t[0][..n], &self.t[1][..n], &self.t[2][..n]],
+            x: self.x,
+            y: &self.y[..n],
+        }
+    }
 }
 
 /// Per-point windows of measured frames.

@@ -52,7 +52,7 @@ use vsloss_core::window::{AlignedFrames, RelativeFrame};
 use vsloss_core::Pixel;
 
 use crate::affine::{affine_terms, validate_window, DegeneracyRule, Excitation};
-use crate::windowed::{Candidate, WindowSolve, Windowed};
+use crate::windowed::{aligned_frame, Candidate, WindowSolve, Windowed};
 use crate::{Checked, EstimatorError, EstimatorParams};
 
 /// The registered name.
@@ -145,26 +145,13 @@ impl WindowSolve for Eq24 {
         let f = self.focal;
         let n = frames.len();
         let (xt, yt) = (now.x, now.y);
-        // Slices cut to `n` up front (no `array::map`, which is not always inlined into
-        // the AVX2 caller) so the loop below has no bounds checks and vectorises.
-        let [h00, h01, h02, h10, h11, h12, h20, h21, h22] = frames.rotation;
-        let (h00, h01, h02, h10, h11, h12) = (&h00[..n], &h01[..n], &h02[..n], &h10[..n], &h11[..n], &h12[..n]);
-        let (h20, h21, h22) = (&h20[..n], &h21[..n], &h22[..n]);
-        let (t0, t1, t2) = (&frames.t[0][..n], &frames.t[1][..n], &frames.t[2][..n]);
-        let (x, y) = (&frames.x[..n], &frames.y[..n]);
+        let frames = frames.cut();
         let (nums, rest) = self.scratch[..5 * n].split_at_mut(n);
         let (dens, rest) = rest.split_at_mut(n);
         let (b2s, rest) = rest.split_at_mut(n);
         let (bxs, bys) = rest.split_at_mut(n);
         for j in 0..n {
-            let rotation =
-                nalgebra::Matrix3::new(h00[j], h01[j], h02[j], h10[j], h11[j], h12[j], h20[j], h21[j], h22[j]);
-            let frame = RelativeFrame {
-                sample: 0,
-                rotation,
-                t: nalgebra::Vector3::new(t0[j], t1[j], t2[j]),
-                pixel: Pixel::new(x[j], y[j]),
-            };
+            let frame = aligned_frame(&frames, j);
             let a = affine_terms(&frame, f);
             let (num, den) = eq24_terms(&a, f, xt, yt);
             nums[j] = num;
