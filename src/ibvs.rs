@@ -102,9 +102,8 @@ impl IbvsLaw {
                 ltl[(i, j)] = ltl[(j, i)];
             }
         }
-        if let Some(chol) = ltl.cholesky() {
-            let d = chol.l_dirty().diagonal();
-            let (mn, mx) = d.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+        if let Some(chol) = Cholesky6::new(&ltl) {
+            let (mn, mx) = (0..6).fold((f64::INFINITY, 0.0f64), |(a, b), i| (a.min(chol.l[i][i]), b.max(chol.l[i][i])));
             if mx > 0.0 && (mn / mx).powi(2) > NORMAL_EQUATIONS_RCOND {
                 let v = chol.solve(&lte);
                 if v.iter().all(|c| c.is_finite()) {
@@ -221,6 +220,71 @@ impl IbvsLaw {
     }
 }
 
+/// The Cholesky factor of a symmetric 6x6 matrix, reading its lower triangle: nalgebra's
+/// `Cholesky::new` and `Cholesky::solve` operation for operation (column `j` updated by
+/// columns `0..j` in order as `-L_jk * L_ik + a_ij`, then divided by its pivot's root;
+/// forward substitution by columns, back substitution by dot products started from 0), so
+/// the same bits, without the generic views' bookkeeping (the controller's step was 11 %
+/// of a closed-loop run in callgrind, a third of it in those views).
+struct Cholesky6 {
+    /// `l[c][r]`: column `c`, row `r` (`r >= c`) of the factor.
+    l: [[f64; 6]; 6],
+}
+
+impl Cholesky6 {
+    /// `None` if a pivot is zero, negative or NaN (nalgebra's `None`).
+    #[inline]
+    fn new(a: &SMatrix<f64, 6, 6>) -> Option<Self> {
+        let mut l = [[0.0; 6]; 6];
+        for (c, col) in l.iter_mut().enumerate() {
+            for (r, v) in col.iter_mut().enumerate().skip(c) {
+                *v = a[(r, c)];
+            }
+        }
+        for j in 0..6 {
+            for k in 0..j {
+                let factor = -l[k][j];
+                let (done, rest) = l.split_at_mut(j);
+                for r in j..6 {
+                    rest[0][r] += factor * done[k][r];
+                }
+            }
+            let diag = l[j][j];
+            if diag.is_nan() || diag <= 0.0 {
+                return None;
+            }
+            let denom = diag.sqrt();
+            l[j][j] = denom;
+            for v in &mut l[j][j + 1..] {
+                *v /= denom;
+            }
+        }
+        Some(Cholesky6 { l })
+    }
+
+    /// Solves `L L^T x = b`.
+    #[inline]
+    fn solve(&self, b: &Vector6<f64>) -> Vector6<f64> {
+        let l = &self.l;
+        let mut x = *b;
+        for i in 0..6 {
+            let coeff = x[i] / l[i][i];
+            x[i] = coeff;
+            for r in i + 1..6 {
+                x[r] += -coeff * l[i][r];
+            }
+        }
+        for i in (0..6).rev() {
+            let mut dot = 0.0;
+            for k in i + 1..6 {
+                dot += l[i][k] * x[k];
+            }
+            x[i] = (x[i] - dot) / l[i][i];
+        }
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -282,6 +346,55 @@ mod tests {
         let (a, _) = law.normal_equations(&pts);
         let (b, _) = law.normal_equations_dense(&pts);
         assert!(a.iter().zip(b.iter()).all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan())));
+    }
+
+    /// The unrolled 6x6 Cholesky gives nalgebra's factor and solution bit for bit, and
+    /// refuses what nalgebra refuses (singular, indefinite, NaN).
+    #[test]
+    fn unrolled_cholesky_is_nalgebras_bit_for_bit() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let mut accepted = 0;
+        for trial in 0..500 {
+            let law = IbvsLaw { gain: 0.5, mean_interaction: trial % 2 == 0 };
+            let n = 3 + trial % 5;
+            let pts: Vec<ControlPoint> = (0..n)
+                .map(|_| ControlPoint {
+                    s: [uniform(), uniform()],
+                    s_star: [uniform(), uniform()],
+                    z: 0.2 + 4.0 * (uniform() + 0.5),
+                    z_star: 1.5,
+                })
+                .collect();
+            let (mut a, b) = law.normal_equations(&pts);
+            for i in 0..6 {
+                for j in 0..i {
+                    a[(i, j)] = a[(j, i)];
+                }
+            }
+            match trial % 10 {
+                // Singular (a zero column), indefinite, NaN.
+                7 => a.column_mut(3).fill(0.0),
+                8 => a[(4, 4)] = -1.0,
+                9 => a[(2, 2)] = f64::NAN,
+                _ => {}
+            }
+            let ours = Cholesky6::new(&a);
+            let theirs = a.cholesky();
+            assert_eq!(ours.is_some(), theirs.is_some(), "trial {trial}");
+            let (Some(ours), Some(theirs)) = (ours, theirs) else { continue };
+            accepted += 1;
+            let l = theirs.l();
+            for c in 0..6 {
+                assert_eq!(bits(&ours.l[c][c..]), bits(&l.column(c).as_slice()[c..]), "trial {trial} column {c}");
+            }
+            assert_eq!(bits(ours.solve(&b).as_slice()), bits(theirs.solve(&b).as_slice()), "trial {trial}");
+        }
+        assert!(accepted >= 300, "{accepted}");
     }
 
     #[test]
