@@ -308,14 +308,18 @@ mod tests {
         }
     }
 
+    /// Uniform numbers in [-0.5, 0.5) from a 64-bit LCG.
+    fn uniform_stream(mut state: u64) -> impl FnMut() -> f64 {
+        move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
     /// Skipping the structural zeros of `L` changes no bit of the normal equations.
     #[test]
     fn sparse_normal_equations_are_bit_identical_to_dense() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut uniform = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut uniform = uniform_stream(0x9e37_79b9_7f4a_7c15u64);
         for trial in 0..200 {
             let n = 3 + trial % 6;
             let mut pts: Vec<ControlPoint> = (0..n)
@@ -352,11 +356,7 @@ mod tests {
     /// refuses what nalgebra refuses (singular, indefinite, NaN).
     #[test]
     fn unrolled_cholesky_is_nalgebras_bit_for_bit() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut uniform = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut uniform = uniform_stream(0x2545_f491_4f6c_dd1du64);
         let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         let mut accepted = 0;
         for trial in 0..500 {
