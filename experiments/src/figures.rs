@@ -1366,9 +1366,7 @@ mod tests {
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            // scaling.svg is drawn by the `scaling` binary from criterion's benchmark data,
-            // which `reproduce` does not regenerate; the check applies once it is redrawn.
-            if path.extension().is_some_and(|e| e == "svg") && !path.ends_with("scaling.svg") {
+            if path.extension().is_some_and(|e| e == "svg") {
                 let svg = std::fs::read_to_string(&path).unwrap();
                 check_svg(&svg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
                 assert!(

@@ -1,10 +1,13 @@
-//! Plots the scaling benchmark: time per `update` against the number of points `N` for
-//! each estimator and window `n_pc`, from criterion's medians
-//! (`target/criterion/scaling_<estimator>/npc<n_pc>/<N>/new/estimates.json`), and prints
-//! the growth orders fitted in `N` and in `n_pc`.
+//! Plots the window benchmark: time per `update` against the window size `n_pc` (10 to
+//! 1000, 4 points) for every windowed estimator, with kalman (no window) as a reference,
+//! from criterion's medians (`target/criterion/window_<estimator>/npc/<n_pc>/new/estimates.json`)
+//! into `figures/scaling.svg`, and prints the growth orders; also prints the table of the
+//! scaling benchmark (`scaling_<estimator>/npc<n_pc>/<N>`: time against the number of
+//! points `N`) when its results are there.
 //!
 //! ```text
-//! cargo bench -p vsloss-estimators --bench scaling
+//! cargo bench -p vsloss-estimators --bench window     # the figure's data
+//! cargo bench -p vsloss-estimators --bench scaling    # the N table (optional)
 //! cargo run --release -p vsloss-experiments --bin scaling -- [--criterion DIR] [--out FILE]
 //! ```
 
@@ -17,11 +20,14 @@ use vsloss_experiments::output::write_atomic;
 const POINTS: [usize; 4] = [4, 16, 64, 256];
 const WINDOWS: [usize; 3] = [10, 50, 200];
 const ESTIMATORS: [&str; 5] = ["paper-eq24", "exact-ls", "argmin-ls", "focal-refinement", "kalman"];
+/// The window benchmark's estimators and window sizes.
+const WINDOWED: [&str; 5] = ["paper-eq24", "exact-ls", "algebraic-ls", "argmin-ls", "focal-refinement"];
+const WINDOW_SIZES: [usize; 5] = [10, 30, 100, 300, 1000];
 const MARKERS: [Marker; 3] = [Marker::Circle, Marker::Square, Marker::Triangle];
 
-/// Criterion's median of one benchmark, ns.
-fn median_ns(dir: &Path, estimator: &str, function: &str, n: usize) -> Result<Option<f64>> {
-    let path = dir.join(format!("scaling_{estimator}")).join(function).join(n.to_string()).join("new/estimates.json");
+/// Criterion's median of benchmark `group/function/param`, ns (`None` if it was not run).
+fn median_ns(dir: &Path, group: &str, function: &str, param: usize) -> Result<Option<f64>> {
+    let path = dir.join(group).join(function).join(param.to_string()).join("new/estimates.json");
     let Ok(text) = std::fs::read_to_string(&path) else { return Ok(None) };
     let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))?;
     let m = v["median"]["point_estimate"].as_f64().with_context(|| format!("{}: no median", path.display()))?;
@@ -45,6 +51,54 @@ fn fmt_slope(s: Option<f64>) -> String {
     s.map_or_else(|| "-".to_string(), |s| format!("{s:.2}"))
 }
 
+/// The scaling benchmark's table (time against `N` per window), if it was run.
+fn print_points_table(dir: &Path) -> Result<()> {
+    let mut table: Vec<(String, usize, Vec<Option<f64>>)> = Vec::new();
+    let mut header = false;
+    for name in ESTIMATORS {
+        let windows: Vec<Option<usize>> =
+            if name == "kalman" { vec![None] } else { WINDOWS.iter().map(|w| Some(*w)).collect() };
+        for n_pc in windows {
+            let function = n_pc.map_or_else(|| "nowindow".to_string(), |n| format!("npc{n}"));
+            let group = format!("scaling_{name}");
+            let times: Vec<Option<f64>> =
+                POINTS.iter().map(|&n| median_ns(dir, &group, &function, n)).collect::<Result<_>>()?;
+            let fit: Vec<(f64, f64)> =
+                POINTS.iter().zip(&times).filter_map(|(n, t)| t.map(|t| (*n as f64, t))).collect();
+            if fit.is_empty() {
+                continue;
+            }
+            if !header {
+                println!("\n| estimator | n_pc | N = 4 | N = 16 | N = 64 | N = 256 | slope in N |");
+                println!("|---|---|---|---|---|---|---|");
+                header = true;
+            }
+            let cells: Vec<String> =
+                times.iter().map(|t| t.map_or_else(|| "-".to_string(), |t| format!("{:.2} us", t / 1e3))).collect();
+            let label = n_pc.map_or_else(|| "-".to_string(), |n| n.to_string());
+            println!("| {name} | {label} | {} | {} |", cells.join(" | "), fmt_slope(slope(&fit)));
+            table.push((name.to_string(), n_pc.unwrap_or(0), times));
+        }
+    }
+    if !header {
+        return Ok(());
+    }
+    println!();
+    println!("| estimator | N | slope in n_pc (10 to 200) |");
+    println!("|---|---|---|");
+    for name in ESTIMATORS.iter().filter(|n| **n != "kalman") {
+        for (p, n) in POINTS.iter().enumerate() {
+            let fit: Vec<(f64, f64)> = table
+                .iter()
+                .filter(|(e, _, _)| e == name)
+                .filter_map(|(_, w, times)| times[p].map(|t| (*w as f64, t)))
+                .collect();
+            println!("| {name} | {n} | {} |", fmt_slope(slope(&fit)));
+        }
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let mut dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/criterion");
     if let Ok(t) = std::env::var("CARGO_TARGET_DIR") {
@@ -61,62 +115,42 @@ fn main() -> Result<()> {
     }
 
     let mut chart = LineChart::new(
-        "Time per update vs number of points (criterion medians)",
-        "number of points N (log10)",
-        "time per update [us]",
+        "Time per update against the window, 4 points (criterion medians)",
+        "window n_pc [frames]",
+        "time per update [µs]",
     );
+    chart.x_log = true;
     chart.y_log = true;
     chart.size = (1000, 620);
-    println!("| estimator | n_pc | N = 4 | N = 16 | N = 64 | N = 256 | slope in N |");
-    println!("|---|---|---|---|---|---|---|");
-    let mut table: Vec<(String, usize, Vec<Option<f64>>)> = Vec::new();
-    for (e, name) in ESTIMATORS.iter().enumerate() {
-        let windows: Vec<Option<usize>> =
-            if *name == "kalman" { vec![None] } else { WINDOWS.iter().map(|w| Some(*w)).collect() };
-        for (w, n_pc) in windows.iter().enumerate() {
-            let function = n_pc.map_or_else(|| "nowindow".to_string(), |n| format!("npc{n}"));
-            let times: Vec<Option<f64>> =
-                POINTS.iter().map(|&n| median_ns(&dir, name, &function, n)).collect::<Result<_>>()?;
-            let fit: Vec<(f64, f64)> =
-                POINTS.iter().zip(&times).filter_map(|(n, t)| t.map(|t| (*n as f64, t))).collect();
-            if fit.is_empty() {
-                continue;
-            }
-            let cells: Vec<String> =
-                times.iter().map(|t| t.map_or_else(|| "-".to_string(), |t| format!("{:.2} us", t / 1e3))).collect();
-            let label = n_pc.map_or_else(|| "-".to_string(), |n| n.to_string());
-            println!("| {name} | {label} | {} | {} |", cells.join(" | "), fmt_slope(slope(&fit)));
-            let style = SeriesStyle::palette(e).with_marker(MARKERS[w % 3], 1);
-            let style = match w {
-                1 => style.dashed(),
-                2 => style.dotted(),
-                _ => style,
-            };
-            let series_name = n_pc.map_or_else(|| (*name).to_string(), |n| format!("{name}, n_pc = {n}"));
-            let pts = fit.iter().map(|(n, t)| (n.log10(), Some(t / 1e3))).collect();
-            chart.series.push(Series::new(series_name, pts, style));
-            table.push((name.to_string(), n_pc.unwrap_or(0), times));
+    println!("| estimator | {} | slope in n_pc |", WINDOW_SIZES.map(|n| format!("n_pc = {n}")).join(" | "));
+    println!("|---|{}---|", "---|".repeat(WINDOW_SIZES.len()));
+    for (e, name) in WINDOWED.iter().enumerate() {
+        let group = format!("window_{name}");
+        let times: Vec<Option<f64>> =
+            WINDOW_SIZES.iter().map(|&n| median_ns(&dir, &group, "npc", n)).collect::<Result<_>>()?;
+        let fit: Vec<(f64, f64)> =
+            WINDOW_SIZES.iter().zip(&times).filter_map(|(n, t)| t.map(|t| (*n as f64, t))).collect();
+        if fit.is_empty() {
+            continue;
         }
+        let cells: Vec<String> =
+            times.iter().map(|t| t.map_or_else(|| "-".to_string(), |t| format!("{:.2} µs", t / 1e3))).collect();
+        println!("| {name} | {} | {} |", cells.join(" | "), fmt_slope(slope(&fit)));
+        let style = SeriesStyle::palette(e).with_marker(MARKERS[e % 3], 1);
+        let style = if e >= 3 { style.dashed() } else { style };
+        let pts = fit.iter().map(|(n, t)| (*n, Some(t / 1e3))).collect();
+        chart.series.push(Series::new(*name, pts, style));
+    }
+    if let Some(t) = median_ns(&dir, "window_kalman", "nowindow", 4)? {
+        println!("| kalman (no window) | {:.2} µs | | | | | - |", t / 1e3);
+        let ends = [WINDOW_SIZES[0], WINDOW_SIZES[WINDOW_SIZES.len() - 1]];
+        let pts = ends.iter().map(|&n| (n as f64, Some(t / 1e3))).collect();
+        chart.series.push(Series::new("kalman (no window)", pts, SeriesStyle::palette(WINDOWED.len()).dotted()));
     }
     if chart.series.is_empty() {
-        bail!(
-            "no scaling results under {}; run `cargo bench -p vsloss-estimators --bench scaling` first",
-            dir.display()
-        );
+        bail!("no window results under {}; run `cargo bench -p vsloss-estimators --bench window` first", dir.display());
     }
-    println!();
-    println!("| estimator | N | slope in n_pc (10 to 200) |");
-    println!("|---|---|---|");
-    for name in ESTIMATORS.iter().filter(|n| **n != "kalman") {
-        for (p, n) in POINTS.iter().enumerate() {
-            let fit: Vec<(f64, f64)> = table
-                .iter()
-                .filter(|(e, _, _)| e == name)
-                .filter_map(|(_, w, times)| times[p].map(|t| (*w as f64, t)))
-                .collect();
-            println!("| {name} | {n} | {} |", fmt_slope(slope(&fit)));
-        }
-    }
+    print_points_table(&dir)?;
     let svg = render_line_chart(&chart).context("rendering the scaling chart")?;
     write_atomic(&out, svg.as_bytes()).with_context(|| format!("writing {}", out.display()))?;
     println!("\nwrote {}", out.display());
