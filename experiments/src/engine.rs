@@ -497,7 +497,8 @@ const BLOCK_MEMORY_BUDGET: usize = 512 << 20;
 /// Runs `units` in parallel on rayon's pool and feeds each block, in unit order, to `feed`.
 ///
 /// Blocks are computed in waves ([`crate::scheduler`]) of at most 8 per worker, fewer when
-/// the case's per-sample statistics are large, which bounds the blocks held in memory.
+/// the case's per-sample statistics are large, which bounds the blocks held in memory; a
+/// wave is folded while the next one is computed.
 /// Blocks are fed strictly in unit order, so the fold is the same for any thread count and
 /// any scheduling.
 pub fn run_units(
@@ -518,7 +519,8 @@ pub fn run_units(
     let window = scheduler::window(
         rayon::current_num_threads(),
         largest.saturating_mul(std::mem::size_of::<SampleStats>()),
-        BLOCK_MEMORY_BUDGET,
+        // Two waves are held at once (one folded while the next is computed).
+        BLOCK_MEMORY_BUDGET / 2,
     );
     let outcome = scheduler::run_ordered(
         units.len(),

@@ -2,8 +2,8 @@
 //!
 //! Work items are computed in waves on rayon's pool and handed to a fold strictly in item
 //! order, so the fold sees the same sequence for any thread count and any scheduling. A
-//! wave holds at most `window` results, which bounds the memory of finished, unfolded
-//! items.
+//! wave holds at most `window` results, and at most two waves are held (one being folded
+//! while the next is computed), which bounds the memory of finished, unfolded items.
 
 use rayon::prelude::*;
 
@@ -17,8 +17,10 @@ pub fn window(workers: usize, item_bytes: usize, budget_bytes: usize) -> usize {
 }
 
 /// Computes `work(i)` for `i in 0..n` in parallel, `window` at a time, and feeds each
-/// result to `feed` in index order. Stops at the first error, of `work` or of `feed`, in
-/// index order (items of the failing wave after it are computed but not fed).
+/// result to `feed` in index order. While one wave is fed (on the calling thread), the next
+/// one is computed, so the workers do not wait for the fold; at most two waves are held.
+/// Stops at the first error, of `work` or of `feed`, in index order (items after it, in its
+/// wave and the next, are computed but not fed).
 pub fn run_ordered<T: Send, E: Send>(
     n: usize,
     window: usize,
@@ -26,14 +28,25 @@ pub fn run_ordered<T: Send, E: Send>(
     feed: &mut dyn FnMut(T) -> Result<(), E>,
 ) -> Result<(), E> {
     let window = window.max(1);
+    let work = &work;
+    let wave = move |start: usize| -> Vec<Result<T, E>> {
+        (start..(start + window).min(n)).into_par_iter().map(work).collect()
+    };
+    let mut current = wave(0);
     let mut start = 0;
     while start < n {
-        let end = (start + window).min(n);
-        let wave: Vec<Result<T, E>> = (start..end).into_par_iter().map(&work).collect();
-        for r in wave {
-            feed(r?)?;
-        }
-        start = end;
+        let next_start = start + window;
+        let mut next = Vec::new();
+        let fed = rayon::in_place_scope(|scope| {
+            if next_start < n {
+                let next = &mut next;
+                scope.spawn(move |_| *next = wave(next_start));
+            }
+            std::mem::take(&mut current).into_iter().try_for_each(|r| feed(r?))
+        });
+        fed?;
+        current = next;
+        start = next_start;
     }
     Ok(())
 }
