@@ -9,10 +9,9 @@ use crate::config::{Case, Experiment};
 use crate::error::ExperimentError;
 use crate::figspec::{FigureSpec, Metric};
 use crate::figures::{
-    render_box_plot, render_heatmap, render_image_plane_chart, render_line_chart,
-    render_panel_figure, render_trajectory3d_chart, Band, BoxGroup, BoxPlot, CameraPose, Heatmap,
-    ImagePlaneChart, LineChart, PanelFigure, Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart,
-    TrajectorySet,
+    render_box_plot, render_heatmap, render_image_plane_chart, render_line_chart, render_panel_figure,
+    render_trajectory3d_chart, Band, BoxGroup, BoxPlot, CameraPose, Heatmap, ImagePlaneChart, LineChart, PanelFigure,
+    Path3d, Series, SeriesColor, SeriesStyle, Trajectory3dChart, TrajectorySet,
 };
 use crate::results::CaseReport;
 

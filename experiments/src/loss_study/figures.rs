@@ -137,10 +137,8 @@ pub fn cdf_figure(settings: &[(&str, &Setting, &SettingRuns)], runs: u64) -> Res
         .iter()
         .enumerate()
         .map(|(h, &horizon)| {
-            let mut chart = cdf_panel(
-                &format!("({}) after {horizon} s of task", ['a', 'b'][h]),
-                "final error, worst point [px]",
-            );
+            let mut chart =
+                cdf_panel(&format!("({}) after {horizon} s of task", ['a', 'b'][h]), "final error, worst point [px]");
             chart.series = settings
                 .iter()
                 .enumerate()
