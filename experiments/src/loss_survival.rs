@@ -22,7 +22,8 @@ use crate::config::Experiment;
 use crate::engine::{self, CaseAccumulator, CaseSink, RunOptions, SUCCESS_THRESHOLD_PX};
 use crate::error::ExperimentError;
 use crate::figures::{
-    check_svg, render_heatmap, render_line_chart, Heatmap, LineChart, LinePattern, Marker, Series, SeriesStyle,
+    check_svg, render_heatmap, render_panel_figure, Heatmap, LineChart, LinePattern, Marker, PanelFigure, Series,
+    SeriesStyle,
 };
 use crate::output::write_atomic;
 use crate::results::{median, sig};
@@ -276,9 +277,10 @@ pub fn run(exp: &Experiment, options: RunOptions) -> Result<Study, ExperimentErr
 }
 
 /// Panel size of the small multiples, px.
-const PANEL: (u32, u32) = (540, 400);
-/// Panels per row.
-const COLUMNS: usize = 3;
+const PANEL: (u32, u32) = (320, 300);
+/// Size of one heatmap panel, px: one to a row, so that the cells keep their labels at
+/// 10 px or more when a figure is shown 450 px wide.
+const HEATMAP_PANEL: (u32, u32) = (640, 330);
 
 fn figure_err(file: &str, reason: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Figure { file: file.to_string(), reason: reason.to_string() }
@@ -298,13 +300,13 @@ fn small_multiples(
     columns: usize,
     panel: (u32, u32),
 ) -> Result<String, ExperimentError> {
-    const TITLE_BAND: u32 = 44;
+    const TITLE_BAND: u32 = 34;
     let rows = panels.len().div_ceil(columns.max(1)) as u32;
     let (w, h) = (panel.0 * columns.min(panels.len()).max(1) as u32, TITLE_BAND + panel.1 * rows);
     let mut svg = format!(
         "<svg width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\">\n\
          <rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#FFFFFF\" stroke=\"none\"/>\n\
-         <text x=\"{}\" y=\"{}\" dy=\"0.5ex\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"24.0\" \
+         <text x=\"{}\" y=\"{}\" dy=\"0.5ex\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"16.0\" \
          fill=\"#000000\">\n{}\n</text>\n",
         w / 2,
         TITLE_BAND / 2,
@@ -359,12 +361,12 @@ impl Study {
                 value_range,
                 log_scale,
                 decimals,
-                size: PANEL,
+                size: HEATMAP_PANEL,
                 ..Heatmap::new(estimator.clone(), "loss onset [s]", "loss duration [s]", value_label)
             };
             panels.push(render_heatmap(&map).map_err(|e| figure_err(file, e))?);
         }
-        Ok((file.to_string(), small_multiples(file, title, &panels, COLUMNS, PANEL)?))
+        Ok((file.to_string(), small_multiples(file, title, &panels, 1, HEATMAP_PANEL)?))
     }
 
     /// The common colour range of the reconstruction errors, px.
@@ -412,22 +414,26 @@ impl Study {
                 y_log: true,
                 y_range: Some((lo, hi)),
                 x_range: Some((0.0, self.onsets.last().copied().unwrap_or(15.0) + 1.0)),
-                size: (800, 480),
-                ..LineChart::new(
-                    label.clone(),
-                    "loss onset [s]",
-                    format!("longest loss under {RECONSTRUCTION_LIMIT_PX} px [s]"),
-                )
+                ..LineChart::new(label.clone(), "loss onset [s]", "longest loss [s]")
             };
-            panels.push(render_line_chart(&chart).map_err(|e| figure_err(file, e))?);
+            panels.push(chart);
         }
-        let title = format!(
-            "Longest total loss reconstructed under {RECONSTRUCTION_LIMIT_PX} px RMS ({} s: the whole grid; gap: not even {} s; \
-             lines offset in onset)",
+        let note = format!(
+            "{} s: the whole grid; a gap: not even {} s; lines are offset a little in onset so that coinciding ones \
+             stay visible.",
             tick(self.durations.last().copied().unwrap_or(0.0)),
             tick(self.durations.first().copied().unwrap_or(0.0))
         );
-        Ok((file.to_string(), small_multiples(file, &title, &panels, 2, (800, 480))?))
+        let figure = PanelFigure {
+            title: format!("Longest total loss reconstructed under {RECONSTRUCTION_LIMIT_PX} px RMS"),
+            panels,
+            columns: 2,
+            panel_size: PANEL,
+            notes: vec![note],
+        };
+        let svg = render_panel_figure(&figure).map_err(|e| figure_err(file, e))?;
+        check_svg(&svg).map_err(|reason| figure_err(file, reason))?;
+        Ok((file.to_string(), svg))
     }
 
     /// Every figure of the study: per setting, the reconstruction error and the success
@@ -438,19 +444,16 @@ impl Study {
         for (si, (setting, label)) in self.settings.iter().enumerate() {
             out.push(self.heatmaps(
                 &format!("loss_survival_reconstruction_{setting}.svg"),
-                &format!("Reconstruction RMS error over the loss [px], {label} ({} runs per cell)", self.runs),
+                &format!("Reconstruction RMS over the loss [px], {label}, {} runs/cell", self.runs),
                 si,
-                ("reconstruction RMS error [px]", recon_range, true, None),
+                ("RMS error [px]", recon_range, true, None),
                 |c| c.reconstruction_rmse_px,
             )?);
             out.push(self.heatmaps(
                 &format!("loss_survival_success_{setting}.svg"),
-                &format!(
-                    "Runs ending with every feature within {SUCCESS_THRESHOLD_PX} px at {} s [%], {label}",
-                    tick(self.run_duration)
-                ),
+                &format!("Runs within {SUCCESS_THRESHOLD_PX} px at {} s [%], {label}", tick(self.run_duration)),
                 si,
-                ("runs ending within 1 px [%]", Some((0.0, 100.0)), false, Some(0)),
+                ("runs within 1 px [%]", Some((0.0, 100.0)), false, Some(0)),
                 |c| Some(100.0 * c.success_rate),
             )?);
         }
