@@ -723,9 +723,9 @@ mod tests {
             assert!(svg.contains("paper-eq24") && svg.contains("kalman"), "{name}");
             assert_eq!(svg.matches("<svg").count(), 1, "{name}: one document");
         }
-        assert!(figures[0].1.contains("reconstruction RMS error [px]") && figures[0].1.contains("loss onset [s]"));
+        assert!(figures[0].1.contains("RMS error [px]") && figures[0].1.contains("loss onset [s]"));
         assert!(figures[1].1.contains("100"));
-        assert!(figures[2].1.contains("longest loss under 5 px [s]"));
+        assert!(figures[2].1.contains("longest loss [s]") && figures[2].1.contains("under 5 px"));
         let md = study.claims_section();
         assert!(md.contains("## Loss survival"));
         assert!(md.contains("| paper-eq24 | estimated depth in L | 1 s / 1 s | 1 s / 1 s | 4 of 4 |"), "{md}");

@@ -115,13 +115,12 @@ fn main() -> Result<()> {
     }
 
     let mut chart = LineChart::new(
-        "Time per update against the window, 4 points (criterion medians)",
+        "Time per update against the window n_pc, 4 points (criterion medians)",
         "window n_pc [frames]",
         "time per update [µs]",
     );
     chart.x_log = true;
     chart.y_log = true;
-    chart.size = (1000, 620);
     println!("| estimator | {} | slope in n_pc |", WINDOW_SIZES.map(|n| format!("n_pc = {n}")).join(" | "));
     println!("|---|{}---|", "---|".repeat(WINDOW_SIZES.len()));
     for (e, name) in WINDOWED.iter().enumerate() {

@@ -34,10 +34,6 @@ pub struct Heatmap {
     /// Logarithmic colour scale (for values spanning decades): colours and colour-bar ticks
     /// follow `log10(value)`; cells still print the value. Values `<= 0` are missing.
     pub log_scale: bool,
-    /// Width of the figure this heatmap is a panel of, px, when it is placed in a larger
-    /// one: the cell labels' minimum size (10 px when shown 450 px wide) is judged at that
-    /// width. `None`: the heatmap's own width.
-    pub figure_width: Option<u32>,
 }
 
 impl Default for Heatmap {
@@ -54,7 +50,6 @@ impl Default for Heatmap {
             decimals: None,
             size: DEFAULT_SIZE,
             log_scale: false,
-            figure_width: None,
         }
     }
 }
@@ -212,13 +207,7 @@ pub fn render_heatmap(map: &Heatmap) -> Result<String, FigureError> {
                         ("n/a".to_string(), RGBColor(80, 80, 80))
                     }
                 };
-                if let Some(size) = fitting_size(
-                    &text,
-                    cell_w,
-                    cell_h,
-                    LEGEND_SIZE + 1.0,
-                    min_font_size(map.figure_width.unwrap_or(w as u32)),
-                ) {
+                if let Some(size) = fitting_size(&text, cell_w, cell_h, LEGEND_SIZE + 1.0, min_font_size(w as u32)) {
                     root.draw_text(
                         &text,
                         &anchored(text_style(size, color), HPos::Center, VPos::Center),
