@@ -892,6 +892,10 @@ fn heatmap(
     );
     chart.x_ticks = xs.iter().map(|v| axis_tick(x_axis, v)).collect();
     chart.y_ticks = ys.iter().rev().map(|v| axis_tick(y_axis, v)).collect();
+    // Values spanning a decade or more get a log colour scale (all must be positive).
+    let finite: Vec<f64> = values.iter().flatten().flatten().copied().filter(|v| v.is_finite()).collect();
+    let (lo, hi) = finite.iter().fold((f64::INFINITY, 0.0_f64), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    chart.log_scale = lo > 0.0 && hi / lo >= 10.0;
     chart.values = values;
     render_heatmap(&chart).map_err(|e| fig_err(file, e))
 }
