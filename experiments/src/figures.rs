@@ -37,7 +37,7 @@ pub use boxplot::{render_box_plot, BoxGroup, BoxPlot};
 pub use heatmap::{render_heatmap, Heatmap};
 pub use image_plane::{render_image_plane_chart, ImagePlaneChart, TrajectorySet};
 pub use line::{render_line_chart, Band, LineChart, Series};
-pub use panels::{render_panel_figure, PanelFigure};
+pub use panels::{render_heatmap_panels, render_panel_figure, PanelFigure};
 pub use trajectory3d::{render_trajectory3d_chart, CameraPose, Path3d, Trajectory3dChart};
 
 use plotters::coord::Shift;

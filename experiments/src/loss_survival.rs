@@ -22,8 +22,8 @@ use crate::config::Experiment;
 use crate::engine::{self, CaseAccumulator, CaseSink, RunOptions, SUCCESS_THRESHOLD_PX};
 use crate::error::ExperimentError;
 use crate::figures::{
-    check_svg, render_heatmap, render_panel_figure, Heatmap, LineChart, LinePattern, Marker, PanelFigure, Series,
-    SeriesStyle,
+    check_svg, render_heatmap_panels, render_panel_figure, Heatmap, LineChart, LinePattern, Marker, PanelFigure,
+    Series, SeriesStyle,
 };
 use crate::output::write_atomic;
 use crate::results::{median, sig};
@@ -286,47 +286,6 @@ fn figure_err(file: &str, reason: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Figure { file: file.to_string(), reason: reason.to_string() }
 }
 
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-/// Charts laid out `columns` to a row under a common title, in one SVG document: each
-/// chart's content is moved into place by a translation (the charts must all be `panel`
-/// px).
-fn small_multiples(
-    file: &str,
-    title: &str,
-    panels: &[String],
-    columns: usize,
-    panel: (u32, u32),
-) -> Result<String, ExperimentError> {
-    const TITLE_BAND: u32 = 34;
-    let rows = panels.len().div_ceil(columns.max(1)) as u32;
-    let (w, h) = (panel.0 * columns.min(panels.len()).max(1) as u32, TITLE_BAND + panel.1 * rows);
-    let mut svg = format!(
-        "<svg width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" xmlns=\"http://www.w3.org/2000/svg\">\n\
-         <rect x=\"0\" y=\"0\" width=\"{w}\" height=\"{h}\" fill=\"#FFFFFF\" stroke=\"none\"/>\n\
-         <text x=\"{}\" y=\"{}\" dy=\"0.5ex\" text-anchor=\"middle\" font-family=\"sans-serif\" font-size=\"16.0\" \
-         fill=\"#000000\">\n{}\n</text>\n",
-        w / 2,
-        TITLE_BAND / 2,
-        escape(title)
-    );
-    for (i, p) in panels.iter().enumerate() {
-        let body = p
-            .trim_end()
-            .strip_suffix("</svg>")
-            .and_then(|b| b.split_once('\n').map(|(_, rest)| rest))
-            .filter(|_| p.starts_with("<svg"))
-            .ok_or_else(|| figure_err(file, format!("panel {i} is not an SVG document")))?;
-        let (x, y) = ((i % columns) as u32 * panel.0, TITLE_BAND + (i / columns) as u32 * panel.1);
-        let _ = writeln!(svg, "<g transform=\"translate({x}, {y})\">\n{body}</g>");
-    }
-    svg.push_str("</svg>\n");
-    check_svg(&svg).map_err(|reason| figure_err(file, reason))?;
-    Ok(svg)
-}
-
 /// Formats a grid value for a tick: `0.25`, `8`.
 fn tick(v: f64) -> String {
     format!("{}", (v * 1e6).round() / 1e6)
@@ -364,9 +323,11 @@ impl Study {
                 size: HEATMAP_PANEL,
                 ..Heatmap::new(estimator.clone(), "loss onset [s]", "loss duration [s]", value_label)
             };
-            panels.push(render_heatmap(&map).map_err(|e| figure_err(file, e))?);
+            panels.push(map);
         }
-        Ok((file.to_string(), small_multiples(file, title, &panels, 1, HEATMAP_PANEL)?))
+        let svg = render_heatmap_panels(title, &panels, 1).map_err(|e| figure_err(file, e))?;
+        check_svg(&svg).map_err(|reason| figure_err(file, reason))?;
+        Ok((file.to_string(), svg))
     }
 
     /// The common colour range of the reconstruction errors, px.

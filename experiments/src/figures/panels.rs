@@ -33,8 +33,6 @@ pub fn render_panel_figure(fig: &PanelFigure) -> Result<String, FigureError> {
     if fig.panels.is_empty() || fig.columns == 0 {
         return Err(FigureError::InvalidData { chart: id, reason: "no panels".into() });
     }
-    let columns = fig.columns.min(fig.panels.len());
-    let width = fig.panel_size.0 * columns as u32;
     let mut entries: Vec<LegendEntry> = Vec::new();
     for p in &fig.panels {
         for e in line_legend(p) {
@@ -45,38 +43,67 @@ pub fn render_panel_figure(fig: &PanelFigure) -> Result<String, FigureError> {
     }
     // Shaded intervals and bands after the lines.
     entries.sort_by_key(|e| matches!(e.swatch, Swatch::Area(..)));
-    let legend = LegendGrid::new(&entries, width as i32 - 2 * CHART_MARGIN);
-    let note_w = width as i32 - 2 * CHART_MARGIN - LEGEND_PAD;
-    let notes: Vec<String> = fig.notes.iter().flat_map(|n| wrap_text(n, LEGEND_SIZE, note_w, 3)).collect();
-    let notes_h = notes.len() as i32 * text_height(LEGEND_SIZE);
     let panels: Vec<String> = fig
         .panels
         .iter()
         .map(|p| render_line(&LineChart { size: fig.panel_size, ..p.clone() }, false))
         .collect::<Result<_, _>>()?;
+    compose(&id, &fig.title, &panels, fig.columns, fig.panel_size, &entries, &fig.notes)
+}
+
+/// Heatmaps in a grid of `columns`, row-major, each drawn at its own size (give them all
+/// the same), under one title; each keeps its own colour bar.
+///
+/// Errors: no map, `columns` 0, a canvas over 4000 px, or any map's own error.
+pub fn render_heatmap_panels(title: &str, maps: &[Heatmap], columns: usize) -> Result<String, FigureError> {
+    let id = chart_id("heatmap panels", title);
+    let Some(first) = maps.first().filter(|_| columns > 0) else {
+        return Err(FigureError::InvalidData { chart: id, reason: "no panels".into() });
+    };
+    let panels: Vec<String> = maps.iter().map(render_heatmap).collect::<Result<_, _>>()?;
+    compose(&id, title, &panels, columns, first.size, &[], &[])
+}
+
+/// Lays rendered panels (`panel_size` wide, each row as tall as its tallest) out in
+/// `columns` under `title`, with `entries` as one legend below them and `notes` under it.
+fn compose(
+    id: &str,
+    title: &str,
+    panels: &[String],
+    columns: usize,
+    panel_size: (u32, u32),
+    entries: &[LegendEntry],
+    notes: &[String],
+) -> Result<String, FigureError> {
+    let columns = columns.min(panels.len());
+    let width = panel_size.0 * columns as u32;
+    let legend = LegendGrid::new(entries, width as i32 - 2 * CHART_MARGIN);
+    let note_w = width as i32 - 2 * CHART_MARGIN - LEGEND_PAD;
+    let notes: Vec<String> = notes.iter().flat_map(|n| wrap_text(n, LEGEND_SIZE, note_w, 3)).collect();
+    let notes_h = notes.len() as i32 * text_height(LEGEND_SIZE);
     let height_of = |svg: &str| -> u32 {
         svg.lines()
             .next()
             .and_then(|l| l.split(" height=\"").nth(1))
             .and_then(|r| r.split('"').next())
             .and_then(|v| v.parse().ok())
-            .unwrap_or(fig.panel_size.1)
+            .unwrap_or(panel_size.1)
     };
     let row_h: Vec<u32> =
         panels.chunks(columns).map(|row| row.iter().map(|s| height_of(s)).max().unwrap_or(0)).collect();
     let title_h = {
-        let lines = title_lines(&fig.title, width).len().max(1) as i32;
+        let lines = title_lines(title, width).len().max(1) as i32;
         (lines * text_height(TITLE_SIZE) + 14) as u32
     };
     let height = title_h + row_h.iter().sum::<u32>() + (legend.height() + notes_h) as u32 + CHART_MARGIN as u32;
-    check_size(&id, (width, height))?;
+    check_size(id, (width, height))?;
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(draw_err(&id))?;
-        draw_title(&root, &fig.title, &id)?;
+        root.fill(&WHITE).map_err(draw_err(id))?;
+        draw_title(&root, title, id)?;
         let legend_y = (height - CHART_MARGIN as u32) as i32 - legend.height() - notes_h;
-        draw_legend_grid(&root, &entries, &legend, (CHART_MARGIN, legend_y), &id)?;
+        draw_legend_grid(&root, entries, &legend, (CHART_MARGIN, legend_y), id)?;
         let line_h = text_height(LEGEND_SIZE);
         for (k, n) in notes.iter().enumerate() {
             root.draw_text(
@@ -84,15 +111,15 @@ pub fn render_panel_figure(fig: &PanelFigure) -> Result<String, FigureError> {
                 &anchored(text_style(LEGEND_SIZE, BLACK), HPos::Left, VPos::Center),
                 (CHART_MARGIN + LEGEND_PAD, legend_y + legend.height() + k as i32 * line_h + line_h / 2),
             )
-            .map_err(draw_err(&id))?;
+            .map_err(draw_err(id))?;
         }
-        root.present().map_err(draw_err(&id))?;
+        root.present().map_err(draw_err(id))?;
     }
     let mut overlay = String::new();
     let mut y = title_h;
     for (r, row) in panels.chunks(columns).enumerate() {
         for (c, panel) in row.iter().enumerate() {
-            let x = c as u32 * fig.panel_size.0;
+            let x = c as u32 * panel_size.0;
             overlay.push_str(&format!("<g transform=\"translate({x}, {y})\">\n"));
             // The panel without its own <svg> element.
             for line in panel.lines().skip(1).filter(|l| *l != "</svg>") {
@@ -169,6 +196,26 @@ mod tests {
             y_log: true,
             ..LineChart::new(title, "time [s]", "RMSE [m]")
         }
+    }
+
+    #[test]
+    fn heatmap_panels_stack_under_one_title() {
+        let map = |k: usize| Heatmap {
+            x_ticks: vec!["1".into(), "2".into()],
+            y_ticks: vec!["a".into(), "b".into()],
+            values: vec![vec![Some(k as f64), Some(2.0)], vec![None, Some(4.0)]],
+            size: (640, 330),
+            ..Heatmap::new(format!("map {k}"), "x [s]", "y [s]", "value [px]")
+        };
+        let svg = render_heatmap_panels("two maps", &[map(1), map(3)], 1).unwrap();
+        check_svg(&svg).unwrap();
+        assert_eq!(svg.matches("<svg").count(), 1);
+        assert_eq!(svg.matches("<g transform=\"translate(").count(), 2);
+        assert!(svg.starts_with("<svg width=\"640\""), "{}", &svg[..60]);
+        for k in [1, 3] {
+            assert_eq!(svg.matches(&format!(">\nmap {k}\n<")).count(), 1, "map {k} heading");
+        }
+        assert!(render_heatmap_panels("none", &[], 1).is_err());
     }
 
     #[test]
