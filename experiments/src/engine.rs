@@ -249,12 +249,9 @@ struct LossMetrics<'a> {
 }
 
 impl LossMetrics<'_> {
+    /// Notes the true feature error at a sample with a reconstructed feature (the run's
+    /// reconstruction error is pushed by [`BlockObserver`], which computes it anyway).
     fn observe(&mut self, view: &SampleView<'_>) {
-        for p in view.points.iter().filter(|p| p.source == FeatureSource::Predicted) {
-            if let (Some(pred), Some(truth)) = (p.predicted, p.true_pixel) {
-                self.reconstruction_px.push(pred.distance(&truth));
-            }
-        }
         if view.points.iter().any(|p| p.source == FeatureSource::Predicted) {
             let error = view
                 .points
@@ -337,7 +334,9 @@ impl Observer for BlockObserver<'_> {
             }
             if p.source == FeatureSource::Predicted {
                 if let (Some(pred), Some(truth)) = (p.predicted, p.true_pixel) {
-                    s.reconstruction_px.push(pred.distance(&truth));
+                    let d = pred.distance(&truth);
+                    s.reconstruction_px.push(d);
+                    self.loss.reconstruction_px.push(d);
                 }
             }
         }
