@@ -37,13 +37,12 @@ pub fn reproduce(
     // Load everything first: a bad file stops the run before anything is written.
     let exps: Vec<Experiment> = files.iter().map(|f| config::load(f, registry)).collect::<Result<_, _>>()?;
     let survival_file = pipeline::shipped(loss_survival::FILE);
-    let survival = match paper_only || !survival_file.exists() {
-        true => None,
-        false => {
-            let exp = config::load(&survival_file, registry)?;
-            loss_survival::Study::layout(&exp)?;
-            Some(exp)
-        }
+    let survival = if paper_only || !survival_file.exists() {
+        None
+    } else {
+        let exp = config::load(&survival_file, registry)?;
+        loss_survival::Study::layout(&exp)?;
+        Some(exp)
     };
     let mut claims_md = None;
     for exp in &exps {
