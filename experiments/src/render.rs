@@ -122,7 +122,7 @@ pub fn figure(
             let chart = LineChart {
                 title: title.clone().unwrap_or_else(|| format!("reconstruction error, {}", c.label)),
                 x_label: "time [s]".into(),
-                y_label: "|reconstructed - real feature| [px]".into(),
+                y_label: "reconstruction error [px]".into(),
                 series,
                 y_log: true,
                 x_range: (lo < hi).then_some((lo - 0.25, hi + 0.25)),
@@ -284,7 +284,7 @@ pub fn figure(
                 .map_or(Vec::new(), |c| loss_windows(c, Some(*point)));
             let (default_title, y_label) = match kind {
                 0 => ("mean of the estimated depth", format!("mean estimate, point {point} [m]")),
-                1 => ("variance of the estimated depth", format!("variance of the estimate, point {point} [m²]")),
+                1 => ("variance of the estimated depth", format!("variance, point {point} [m²]")),
                 _ if held => ("RMSE over runs of the held depth", format!("held-depth RMSE, point {point} [m]")),
                 _ => ("RMSE of the depth over runs", format!("depth RMSE, point {point} [m]")),
             };
